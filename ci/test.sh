@@ -1,0 +1,7 @@
+#!/usr/bin/env bash
+# The test command: install, build the FMUs, run C and Python tests.
+set -euo pipefail
+cd "$(dirname "$0")/.."
+bash ci/install.sh
+python3 -m ilc.cli build-fmu
+python3 -m pytest -q "$@"
