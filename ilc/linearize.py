@@ -172,6 +172,7 @@ def jacobian(params=None, x=None, actuation="both"):
     A : ndarray, shape (4, 4)
     B : ndarray, shape (4, 2) or (4, 1)
     """
+    _check_actuation(actuation)
     inertia, mgl, _ = derived_constants(params)
     x = np.zeros(4) if x is None else np.asarray(x, dtype=float)
     if x.shape != (4,):
@@ -295,11 +296,15 @@ class FMUDerivatives:
 
     def derivatives(self, x, u, t=0.0):
         """``f(x, u)`` from ``fmi2GetDerivatives`` (``u`` = both torques)."""
+        import ctypes
+
         m = self._model
         m.setTime(float(t))
-        m.setContinuousStates(np.ascontiguousarray(x, dtype=float), 4)
+        m.setContinuousStates((ctypes.c_double * 4)(*np.asarray(x, dtype=float).ravel()), 4)
         m.setReal(self._input_vr, [float(v) for v in u])
-        return np.array(m.getDerivatives(4))
+        dx = (ctypes.c_double * 4)()
+        m.getDerivatives(dx, 4)
+        return np.array(dx[:])
 
     def jacobian(self, x=None, u=None, t=0.0):
         """``A`` and ``B`` (both torques) from ``fmi2GetDirectionalDerivative``."""
