@@ -279,7 +279,7 @@ class Experiment:
     step: float = 1e-3
     placement: str = "fmu"
     fmu: str = None
-    tolerance: float = 1e-10
+    tolerance: float = 1e-8
     interpolation: int = 2
     torque_limit: float = 1e3
     growth: float = 10.0
@@ -580,7 +580,8 @@ def run_experiment(exp, progress=None, law=None):
     t = exp.time_grid()
     y_ref = reference(exp, t, design)
     dist = disturbance_signal(exp, t)
-    guard = DivergenceGuard(torque_limit=exp.torque_limit, growth=exp.growth)
+    guard = DivergenceGuard(torque_limit=exp.torque_limit, growth=exp.growth,
+                            channels=exp.error_channels)
     with make_runner(exp, design, law.feedback) as runner:
         run = run_ilc(runner, law, y_ref, exp.trials, disturbance=dist, guard=guard,
                       progress=progress)

@@ -214,17 +214,19 @@ class _FMU:
         self.fmu.instantiate()
         self.variables = {v.name: v for v in self.md.modelVariables}
         self.can_interpolate = bool(getattr(self.md.coSimulation, "canInterpolateInputs", False))
-        funcs = getattr(self.fmu, "_functions", None) or {}
-
-        def low(name):
-            # the raw ctypes function (argtypes set by fmpy), else fmpy's wrapper
-            return funcs.get(name) or getattr(self.fmu, name)
-
-        self.c = self.fmu.component
-        self.setReal = low("fmi2SetReal")
-        self.getReal = low("fmi2GetReal")
-        self.setDer = low("fmi2SetRealInputDerivatives")
-        self.doStep = low("fmi2DoStep")
+        # The stepping loops call four FMI functions through fresh ctypes
+        # function objects of the already loaded library, without argtypes:
+        # every argument is passed as a prebuilt ctypes object, which skips
+        # ctypes' per-call argument conversion (about 3x cheaper per call).
+        dll = self.fmu.dll
+        lib = ctypes.CDLL(dll._name, handle=dll._handle)
+        self.c = ctypes.c_void_p(self.fmu.component)
+        self.setReal = lib.fmi2SetReal
+        self.getReal = lib.fmi2GetReal
+        self.setDer = lib.fmi2SetRealInputDerivatives
+        self.doStep = lib.fmi2DoStep
+        for fn in (self.setReal, self.getReal, self.setDer, self.doStep):
+            fn.restype = ctypes.c_int
         self.closed = False
 
     def vr(self, names):
@@ -376,6 +378,13 @@ class TrialRunner:
         self._order = (ctypes.c_int * (2 * n_in))(*([1] * n_in + [2] * n_in))
         self._n_der = 2 * n_in if self.interpolation > 0 else 0
         self._tl = self.t.tolist()
+        # prebuilt ctypes arguments of the stepping loops
+        self._c_t = [ctypes.c_double(x) for x in self._tl]
+        self._c_h = ctypes.c_double(self.h)
+        self._c_true = ctypes.c_int(1)
+        self._c_ni = ctypes.c_size_t(n_in)
+        self._c_nd = ctypes.c_size_t(self._n_der)
+        self._c_no = ctypes.c_size_t(n_out)
 
     # ----------------------------------------------------------------- trials
     def _status(self, status, what, i=None):
@@ -392,8 +401,9 @@ class TrialRunner:
         if self.trials_run > 0:
             fmu.reset()
         fmu.setupExperiment(tolerance=self.tolerance, startTime=0.0, stopTime=self._tl[-1])
-        self._status(self.fmu.setReal(c, self._param_vr, len(self._param_val),
-                                      self._param_val), "setting parameters")
+        self._status(self.fmu.setReal(self.fmu.c, self._param_vr,
+                                      ctypes.c_size_t(len(self._param_val)), self._param_val),
+                     "setting parameters")
         fmu.enterInitializationMode()
         fmu.exitInitializationMode()
         if self.reset_mode == "state":
@@ -459,35 +469,44 @@ class TrialRunner:
 
     def _loop_open(self):
         """Inputs known in advance (feedback in the FMU, or none)."""
-        f, c, h = self.fmu, self.fmu.c, self.h
+        f, c, h, one = self.fmu, self.fmu.c, self._c_h, self._c_true
         setReal, setDer, getReal, doStep = f.setReal, f.setDer, f.getReal, f.doStep
         vri, vrd, vro, order = self._vr_in, self._vr_der, self._vr_out, self._order
-        ni, nd, no = self._n_in, self._n_der, self._n_out
-        V, D, O, tl = self._V, self._D, self._O, self._tl
+        ni, nd, no = self._c_ni, self._c_nd, self._c_no
+        V, D, O, tl = self._V, self._D, self._O, self._c_t
         s = setReal(c, vri, ni, V[0])
-        if nd:
+        if self._n_der:
             s |= setDer(c, vrd, nd, order, D[0])
         s |= getReal(c, vro, no, O[0])
         self._status(s, "setting the inputs at t=0")
-        for i in range(self.n):
-            s = doStep(c, tl[i], h, 1)
-            if s:
-                self._status(s, "fmi2DoStep", i)
-            j = i + 1
-            s = setReal(c, vri, ni, V[j])
-            if nd:
-                s |= setDer(c, vrd, nd, order, D[j])
-            s |= getReal(c, vro, no, O[j])
-            if s > 1:
-                self._status(s, "exchanging inputs/outputs", j)
+        if self._n_der:
+            for i in range(self.n):
+                s = doStep(c, tl[i], h, one)
+                if s:
+                    self._status(s, "fmi2DoStep", i)
+                j = i + 1
+                s = setReal(c, vri, ni, V[j]) | setDer(c, vrd, nd, order, D[j]) \
+                    | getReal(c, vro, no, O[j])
+                if s > 1:
+                    self._status(s, "exchanging inputs/outputs", j)
+        else:
+            for i in range(self.n):
+                s = doStep(c, tl[i], h, one)
+                if s:
+                    self._status(s, "fmi2DoStep", i)
+                j = i + 1
+                s = setReal(c, vri, ni, V[j]) | getReal(c, vro, no, O[j])
+                if s > 1:
+                    self._status(s, "exchanging inputs/outputs", j)
 
     def _loop_master(self, y_ref, base):
         """Feedback sampled in the master and held over each step."""
-        f, c, h = self.fmu, self.fmu.c, self.h
+        f, c, h, one = self.fmu, self.fmu.c, self._c_h, self._c_true
         setReal, setDer, getReal, doStep = f.setReal, f.setDer, f.getReal, f.doStep
         vri, vrd, vro, order = self._vr_in, self._vr_der, self._vr_out, self._order
-        ni, nd, no = self._n_in, self._n_der, self._n_out
-        V, D, O, tl = self._V, self._D, self._O, self._tl
+        ni, nd, no = self._c_ni, self._c_nd, self._c_no
+        has_der = bool(self._n_der)
+        V, D, O, tl = self._V, self._D, self._O, self._c_t
         K = self.feedback.K
         w = self.feedback.weight(self.t).tolist()
         ref = y_ref.tolist()
@@ -513,9 +532,9 @@ class TrialRunner:
             if i == self.n:
                 break
             s = setReal(c, vri, ni, v)
-            if nd:
+            if has_der:
                 s |= setDer(c, vrd, nd, order, D[i])
-            s |= doStep(c, tl[i], h, 1)
+            s |= doStep(c, tl[i], h, one)
             s |= getReal(c, vro, no, O[i + 1])
             if s > 1:
                 self._status(s, "fmi2DoStep", i)
@@ -551,11 +570,15 @@ class DivergenceGuard:
         smallest largest-error of the earlier trials ...
     floor : float
         ... and is above ``floor`` (errors at round-off level may wobble).
+    channels : tuple of int
+        Error channels watched for growth (e.g. ``(0, 2)``: the pendulum
+        only, when the wheel is free).
     """
 
     torque_limit: float = 1e3
     growth: float = 10.0
     floor: float = 1e-6
+    channels: tuple = (0, 1, 2, 3)
 
     def __post_init__(self):
         for name in ("torque_limit", "growth"):
@@ -578,13 +601,17 @@ class DivergenceGuard:
             return (f"trial {k}: applied torque {record.tau[i, j]:.4g} N m on channel "
                     f"{('tau_pivot', 'tau_motor')[j]} at t={record.t[i]:.4g} s exceeds the "
                     f"limit {self.torque_limit:g} N m")
-        err = float(np.max(np.abs(record.error)))
+        err = self.max_error(record)
         if len(previous_max_errors):
             best = float(np.min(previous_max_errors))
             if err > self.growth * best and err > self.floor:
                 return (f"trial {k}: the error is growing over trials (max |error| {err:.3g}, "
                         f"more than {self.growth:g}x the best earlier trial's {best:.3g})")
         return None
+
+    def max_error(self, record):
+        """Largest |error| of a trial over the watched channels."""
+        return float(np.max(np.abs(record.error[:, list(self.channels)])))
 
 
 @dataclass
@@ -665,7 +692,7 @@ def run_ilc(runner, law, y_ref, n_trials, u0=None, disturbance=None, guard=None,
             result.stopped = msg   # an unusable trial is not kept
             break
         result.records.append(rec)
-        max_errors.append(float(np.max(np.abs(rec.error))))
+        max_errors.append(guard.max_error(rec))
         if progress is not None:
             progress(rec)
         if msg is not None:

@@ -79,15 +79,21 @@ def single_motor_experiment(key="single-motor", **changes):
         raise ValueError(f"unknown single-motor configuration {key!r}; known: "
                          f"{', '.join(SINGLE_MOTOR)}")
     law = LawConfig(type="current", feedback="lqr", lqr_q=[1e4, 1.0], lqr_r=1e-2,
-                    learn_Kp=[0.0, -20.0], learn_Kd=[0.0, -1.0], shift=1)
+                    learn_Kp=[[0.0, 0.0], [-800.0, 0.0]],
+                    learn_Kd=[[0.0, 0.0], [-10.0, 0.0]], shift=1)
     exp = Experiment(name=key, configuration="single-motor", law=law, trials=10,
                      horizon=3.0, step=1e-3, placement="master",
                      mismatch={"i1": 1.1, "i2": 1.1},
                      reference=ReferenceConfig(kind="sine", amplitude=0.2, frequency=3.0),
                      disturbance=DisturbanceConfig(kind="none", amplitude=0.05,
                                                    frequency=5.0))
-    overrides = dict(SINGLE_MOTOR[key][1])
-    overrides.update(changes)
+    overrides = {k: dict(v) if isinstance(v, dict) else v
+                 for k, v in SINGLE_MOTOR[key][1].items()}
+    for k, v in changes.items():
+        if isinstance(v, dict) and isinstance(overrides.get(k), dict):
+            overrides[k].update(v)
+        else:
+            overrides[k] = v
     return exp.replace(**overrides) if overrides else exp
 
 
