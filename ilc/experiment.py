@@ -127,7 +127,8 @@ class LawConfig:
         single-motor stabiliser designed by ``dlqr`` on the design model
         (weights ``lqr_q`` on ``[theta1, omega1]``, ``lqr_r``).
     Kp, Kd : gain
-        Feedback gains (number, ``[pivot, motor]`` or 2x2).
+        Feedback gains (number, ``[pivot, motor]`` or 2x2); the defaults
+        are the paper's D-type law (``Kd = 400``).
     rate : float
         ``n`` of the exponential variable gain ``exp(n t)`` (eq. 10).
     learn_Kp, learn_Kd, learn_rate : gain, gain, float
@@ -145,7 +146,7 @@ class LawConfig:
     type: str = "current"
     feedback: str = "pd"
     Kp: object = 0.0
-    Kd: object = 0.0
+    Kd: object = 400.0
     rate: float = 0.0
     learn_Kp: object = 0.0
     learn_Kd: object = 0.0
@@ -349,7 +350,10 @@ class Experiment:
         self.disturbance.validate()
         law = self.law
         if self.configuration == "single-motor":
-            for name in ("Kp", "Kd", "learn_Kp", "learn_Kd"):
+            used = (("Kp", "Kd") if law.feedback == "pd" else ()) + (
+                ("learn_Kp", "learn_Kd") if law.type in ("previous", "combined",
+                                                         "paper-steps") else ())
+            for name in used:
                 if np.any(_gain(name, getattr(law, name))[0]):
                     raise ValueError(f"law.{name}: the single-motor pendulum has no pivot "
                                      f"actuator, the pivot row of the gain must be zero")

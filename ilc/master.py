@@ -157,41 +157,54 @@ def check_sampled_loop(sys, gain, step, horizon=0.0, actuation=None):
     for w in weights:
         rho = float(np.max(np.abs(np.linalg.eigvals(Ad - w * Bd @ K))))
         worst = max(worst, rho)
-        if rho > 1.0 + 1e-9:
-            poles = np.linalg.eigvals(A - w * B @ K)
+        poles = np.linalg.eigvals(A - w * B @ K)
+        if rho > _allowed_growth(poles, step):
             fastest = float(np.max(np.abs(poles)))
-            h_max = _largest_stable_step(A, B, w * K, step)
+            h_max = _largest_stable_step(A, B, w * K, poles, step)
             raise ValueError(
                 f"sampled feedback is unstable at step h={step:g} s: the discretised loop "
                 f"has an eigenvalue of modulus {rho:.4g} > 1 (gain weight {w:.4g}); "
                 f"the continuous loop's fastest pole is {fastest:.4g} rad/s, so sampling "
-                f"needs h below about {h_max:.3g} s. Put this feedback inside the "
+                f"needs h below about {h_max:.2g} s. Put this feedback inside the "
                 f"ClosedLoop FMU (placement='fmu') or lower the gains")
     return worst
 
 
-def _largest_stable_step(A, B, K, h_hi):
-    """Bisect the largest zero-order-hold step keeping ``A - B K`` stable."""
+def _allowed_growth(poles, h):
+    """Largest admissible discrete eigenvalue modulus: what the continuous loop has.
+
+    A continuous loop that is itself slowly unstable (e.g. D-type feedback
+    leaves gravity's pole near +0.005 rad/s) is not blamed on the sampling.
+    """
+    return max(1.0, float(np.exp(h * np.max(np.real(poles))))) * (1 + 1e-9)
+
+
+def _largest_stable_step(A, B, K, poles, h_hi):
+    """Bisect (in log h) the largest zero-order-hold step keeping the loop stable."""
     from scipy.linalg import expm
 
     n, m = A.shape[0], B.shape[1]
 
-    def rho(h):
+    def stable(h):
         M = np.zeros((n + m, n + m))
         M[:n, :n], M[:n, n:] = A, B
         E = expm(M * h)
-        return np.max(np.abs(np.linalg.eigvals(E[:n, :n] - E[:n, n:] @ K)))
+        rho = np.max(np.abs(np.linalg.eigvals(E[:n, :n] - E[:n, n:] @ K)))
+        return rho <= _allowed_growth(poles, h)
 
-    lo, hi = 0.0, h_hi
-    if rho(hi) <= 1.0:
-        return hi
-    for _ in range(60):
-        mid = 0.5 * (lo + hi) if lo > 0 else hi / 2.0
-        if rho(mid) <= 1.0 + 1e-12:
+    lo = h_hi
+    while not stable(lo):
+        lo /= 2.0
+        if lo < 1e-15:
+            return 0.0
+    hi = 2.0 * lo
+    for _ in range(40):
+        mid = np.sqrt(lo * hi)
+        if stable(mid):
             lo = mid
         else:
             hi = mid
-        if lo > 0 and hi / lo < 1.01:
+        if hi / lo < 1.01:
             break
     return lo
 

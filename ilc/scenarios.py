@@ -78,7 +78,8 @@ def single_motor_experiment(key="single-motor", **changes):
     if key not in SINGLE_MOTOR:
         raise ValueError(f"unknown single-motor configuration {key!r}; known: "
                          f"{', '.join(SINGLE_MOTOR)}")
-    law = LawConfig(type="current", feedback="lqr", lqr_q=[1e4, 1.0], lqr_r=1e-2,
+    law = LawConfig(type="current", feedback="lqr", Kp=0.0, Kd=0.0,
+                    lqr_q=[1e4, 1.0], lqr_r=1e-2,
                     learn_Kp=[[0.0, 0.0], [-800.0, 0.0]],
                     learn_Kd=[[0.0, 0.0], [-10.0, 0.0]], shift=1)
     exp = Experiment(name=key, configuration="single-motor", law=law, trials=10,
