@@ -39,7 +39,7 @@ def compile_harness(out, extra):
         pytest.fail("no C compiler (ci/install.sh installs gcc)")
     cmd = [cc, "-std=c99", "-D_POSIX_C_SOURCE=200809L", "-Wall", "-Wextra", "-Werror", "-g", "-O1",
            *extra, f"-I{fmi_headers_dir()}", f"-I{HERE}", str(HERE / "harness.c"),
-           "-ldl", "-lm", "-o", str(out)]
+           "-pthread", "-ldl", "-lm", "-o", str(out)]
     subprocess.run(cmd, check=True)
     return out
 

@@ -7,12 +7,13 @@
  * against co-simulation, FMU state get/set/serialize, bad calls (NULL
  * component, NULL arrays, wrong state, bad sizes, hostile strings), several
  * interleaved instances against separate runs, many instances freed in
- * shuffled order.  Exit status 0 only if every check passed.  Meant to be run
+ * shuffled order, instances driven from several threads at once.  Exit status 0 only if every check passed.  Meant to be run
  * plain, built with -fsanitize=address,undefined, and under valgrind
  * (tests/test_c_harness.py does all three), so memory errors, leaks and UB in
  * the FMU show up as failures too.
  */
 #include <math.h>
+#include <pthread.h>
 #include <stdarg.h>
 #include <stdio.h>
 #include <stdlib.h>
@@ -629,6 +630,62 @@ static void test_instances(void) {
     }
 }
 
+/* instances driven concurrently from several threads give the sequential results */
+enum { THREADS = 4, TSTEPS_MAX = 80 };
+
+typedef struct {
+    Setup setup;
+    int n;
+    LogState log;
+    int failed;
+    double out[4 * TSTEPS_MAX];
+} ThreadJob;
+
+static void *thread_main(void *arg) {
+    ThreadJob *job = arg;
+    const fmi2CallbackFunctions cb = {logger, calloc, free, NULL, &job->log};
+    fmi2Component c = F.Instantiate("thread", fmi2CoSimulation, GUID, RESOURCES, &cb, fmi2False, fmi2False);
+    job->failed = 1;
+    if (!c) return NULL;
+    const Setup *s = &job->setup;
+    fmi2ValueReference m1 = vr_of(&V, "m1");
+    int ok = F.SetupExperiment(c, fmi2False, 0, 0, fmi2False, 0) == fmi2OK &&
+             F.EnterInitializationMode(c) == fmi2OK && F.SetReal(c, VR_START, 4, s->x0) == fmi2OK &&
+             F.SetReal(c, &m1, 1, &s->m1) == fmi2OK;
+    if (ok && CLOSED_LOOP_MODEL) {
+        fmi2ValueReference g[5] = {vr_of(&V, "Kp1"), vr_of(&V, "Kp2"), vr_of(&V, "Kd1"),
+                                   vr_of(&V, "Kd2"), vr_of(&V, "gain_rate")};
+        double gv[5] = {s->kp, s->kp, s->kd, s->kd, s->rate};
+        ok = F.SetReal(c, g, 5, gv) == fmi2OK;
+    }
+    ok = ok && F.ExitInitializationMode(c) == fmi2OK && cs_steps(c, 0, job->n, 1e-3, job->out) == 0;
+    job->failed = !ok || job->log.errors > 0;
+    F.FreeInstance(c);
+    return NULL;
+}
+
+static void test_threads(void) {
+    static ThreadJob seq[THREADS], par[THREADS];
+    pthread_t tid[THREADS];
+    for (int i = 0; i < THREADS; i++) {
+        Setup s = i % 2 ? OTHER_SETUP : DEFAULT_SETUP;
+        s.x0[0] += 0.05 * i;
+        memset(&seq[i], 0, sizeof seq[i]);
+        seq[i].setup = s;
+        seq[i].n = n_steps(TSTEPS_MAX);
+        par[i] = seq[i];
+        thread_main(&seq[i]);
+        CHECK(!seq[i].failed, "sequential job %d failed", i);
+    }
+    for (int i = 0; i < THREADS; i++)
+        CHECK(pthread_create(&tid[i], NULL, thread_main, &par[i]) == 0, "pthread_create");
+    for (int i = 0; i < THREADS; i++) pthread_join(tid[i], NULL);
+    for (int i = 0; i < THREADS; i++) {
+        CHECK(!par[i].failed, "threaded job %d failed", i);
+        CHECK(memcmp(seq[i].out, par[i].out, sizeof seq[i].out) == 0, "threaded job %d differs", i);
+    }
+}
+
 int main(int argc, char **argv) {
     if (argc < 4) {
         fprintf(stderr, "usage: %s <library.so> <guid> <resource-uri> name=vr ...\n", argv[0]);
@@ -646,6 +703,7 @@ int main(int argc, char **argv) {
     test_fmu_state();
     test_bad_calls();
     test_instances();
+    test_threads();
 
     fmi2_unload(&F);
     printf("%s: %d checks, %d failures\n", CLOSED_LOOP_MODEL ? "closed loop" : "plant", checks, failures);
