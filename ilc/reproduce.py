@@ -135,6 +135,20 @@ def reproduce(out="out/reproduce", trials=20, horizon=3.0, step=1e-3, keys=None,
         (out / f"{key}_metrics.json").write_text(json.dumps(
             {"config": exp.to_dict(), **res.metrics()}, indent=2))
 
+    interp_rows = []
+    if extras:
+        print("== interpolation of the stored torque between nodes (d-type, 10 trials)",
+              file=stream, flush=True)
+        for order in (0, 1, 2):
+            exp = paper_experiment("d-type", **dict(changes, trials=min(trials, 10),
+                                                    interpolation=order))
+            res = run_experiment(exp)
+            m = res.summary.get("final_max_abs", [None] * 4)
+            interp_rows.append((("hold", "linear", "quadratic")[order], res.run.completed,
+                                *[_g(v) for v in m], res.run.stopped or "-"))
+            print(f"[interpolation {order}] {res.run.completed} trials, last max|E1..E4| "
+                  + " ".join(f"{v:.2e}" for v in m), file=stream, flush=True)
+
     paper_results = {k: results[k] for k in keys}
     rows = table2_rows(paper_results, PAPER_TABLE2)
     table2 = [(k, e, p, f, l, _g(verified.get(k, [None] * 4)[ERROR_NAMES.index(e)]))
@@ -178,6 +192,12 @@ def reproduce(out="out/reproduce", trials=20, horizon=3.0, step=1e-3, keys=None,
           "vel < thr at", "target met"], conv_rows),
         ("Timings (s)", ["scenario", "trials", "stepping loop", "wall"], time_rows),
     ]
+    if interp_rows:
+        tables.append((
+            "What limits the achievable error: the stored torque's interpolation between "
+            "nodes (input polynomial order sent per step), d-type",
+            ["interpolation", "trials", "Error 1", "Error 2", "Error 3", "Error 4", "stopped"],
+            interp_rows))
     notes = [
         "Table 2's values are of the order of this run's first trial (feedback only), "
         "not of a converged trial; the continuous current-cycle laws converge to the "
@@ -187,10 +207,10 @@ def reproduce(out="out/reproduce", trials=20, horizon=3.0, step=1e-3, keys=None,
         "Eq. 15's second line misses a 1/I factor; the FMU uses the corrected equation "
         "derived from the Lagrangian eq. 14.",
         "Limit of the achievable error: between nodes the FMU sees the stored torque as "
-        "the input polynomial. A zero-order hold makes the current-cycle update diverge, "
-        "linear interpolation stalls at about 1.5e-6 rad (Error 2, scaling h^2), the "
-        "quadratic at about 5e-9 rad; a cubic input polynomial (order 3) would lower it "
-        "further.",
+        "the input polynomial. Measured during development (and again by 'ilc reproduce "
+        "--extras'): a zero-order hold makes the current-cycle update diverge, linear "
+        "interpolation stalls near 1.5e-6 rad (Error 2, scaling as h^2), the quadratic "
+        "near 5e-9 rad; a cubic input polynomial (order 3) would lower it further.",
     ]
     write_report(out, sections, title="ILC of the inertia wheel inverted pendulum: "
                  "reproduction of the paper's scenarios", intro=intro, tables=tables,
