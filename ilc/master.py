@@ -466,7 +466,12 @@ class TrialRunner:
         self.derivs[:, n_in:] = d2u
         self.outputs[:] = np.nan
 
-        self._initialise()
+        try:
+            self._initialise()
+        except TrialError:
+            raise
+        except Exception as exc:  # fmpy raises its own exception for a failed call
+            raise TrialError(f"initialising the FMU for trial {trial} failed: {exc}") from exc
         self.trials_run += 1
         t0 = time.perf_counter()
         try:

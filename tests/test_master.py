@@ -8,7 +8,7 @@ from scipy.integrate import solve_ivp
 
 from ilc.experiment import Experiment, load_experiment, make_runner, run_experiment
 from ilc.fmus import CLOSED_LOOP, PLANT, fmu_path
-from ilc.laws import D, PD
+from ilc.laws import D, P, PD
 from ilc.linearize import rhs, upright_model
 from ilc.master import TrialRunner, check_sampled_loop, time_grid
 from ilc.scenarios import paper_experiment, reference
@@ -139,3 +139,18 @@ def test_run_command_writes_traces_config_metrics(tmp_path):
     assert len(rows) == 1 + 3 * 1001
     rc = main(["run", "--scenario", "d-type", "--placement", "master", "--out", str(out)])
     assert rc == 1        # refused up front, printed as a clean error
+
+
+def test_fmu_failure_stops_the_run_cleanly():
+    from ilc.laws import PreviousCycle
+    from ilc.master import run_ilc
+
+    t = time_grid(0.1, 1e-2)
+    with TrialRunner(fmu_path(PLANT), t, np.zeros(4), parameters={"m1": -1.0}) as runner:
+        res = run_ilc(runner, PreviousCycle(P(1.0)), np.zeros((t.size, 4)), 2)
+    assert res.completed == 0
+    assert res.stopped.startswith("trial 1:") and "FMI status" in res.stopped
+    with pytest.raises(ValueError, match="unknown FMU parameter"):
+        TrialRunner(fmu_path(PLANT), t, np.zeros(4), parameters={"mass": 1.0})
+    with pytest.raises(ValueError, match="x0"):
+        TrialRunner(fmu_path(PLANT), t, np.zeros(3))
