@@ -21,7 +21,9 @@ Single motor, the real pendulum: only ``tau_motor``; ``theta1`` tracks
 ``0.2 sin 3t`` with the wheel free; the stabilising current-cycle loop on
 ``[theta1, omega1]`` is designed by ``dlqr`` on the upright linearisation
 (:func:`ilc.linearize.upright_model`) of the *design* model and sampled in
-the master; the FMU's inertias are 10 % off the design model.
+the master; the FMU's inertias are 10 % off the design model.  Target:
+``|theta1 error| <= 1e-4 rad`` (and ``|omega1 error| <= 1e-3 rad/s``)
+within 10 trials.
 """
 
 import numpy as np
@@ -83,7 +85,7 @@ def single_motor_experiment(key="single-motor", **changes):
                     learn_Kp=[[0.0, 0.0], [-800.0, 0.0]],
                     learn_Kd=[[0.0, 0.0], [-10.0, 0.0]], shift=1)
     exp = Experiment(name=key, configuration="single-motor", law=law, trials=10,
-                     horizon=3.0, step=1e-3, placement="master",
+                     horizon=3.0, step=1e-3, placement="master", target=[1e-4, 1e-3],
                      mismatch={"i1": 1.1, "i2": 1.1},
                      reference=ReferenceConfig(kind="sine", amplitude=0.2, frequency=3.0),
                      disturbance=DisturbanceConfig(kind="none", amplitude=0.05,
