@@ -236,9 +236,9 @@ def test_plant_smooth_torques_matches_radau(fmus, record_property):
 def test_closed_loop_tracking_matches_radau(fmus, gain_rate, record_property):
     fmu = fmus[CLOSED_LOOP]
     x0 = (0.0, 1.0, 3.0, 0.0)
-    # 1 s: the initial transient plus half a period of the 3 rad/s reference.
-    # The stiff (Kd = 400) per-interval Radau reference costs ~5 s per simulated second.
-    times = grid(1.0, 1e-3)
+    # the paper's whole horizon T = 3 s (the stiff per-interval Radau reference
+    # costs ~5 s per simulated second)
+    times = grid(3.0, 1e-3)
     coeffs = [tracking_refs(t) for t in times[:-1]]
     params = dict(start_params(x0), **PAPER_GAINS, gain_rate=gain_rate)
     s = fmu.slave(params)
@@ -434,5 +434,23 @@ def test_step_counter_counts(fmus):
             n = s.getInteger([vr])[0]
             assert n >= last + 1
             last = n
+    finally:
+        s.freeInstance()
+
+
+@pytest.mark.parametrize("start, step", [(0.0, 1e-15), (1e6, 1e-9)])
+def test_tiny_communication_steps_are_taken(fmus, start, step):
+    """A positive step far below the integrator's step-size floor is still taken
+    (one step that lands exactly), not refused as a step-size underflow."""
+    fmu = fmus[PLANT]
+    s = fmu.slave(start_params((0.3, 0.0, -0.5, 2.0)), start_time=start)
+    try:
+        out_vr = [fmu.vr[n] for n in STATES]
+        before = s.getReal(out_vr)
+        s.doStep(start, step)
+        assert s.getRealStatus(fmi2LastSuccessfulTime) == start + step
+        after = s.getReal(out_vr)
+        assert np.allclose(after, before, rtol=0, atol=1e-8)  # |omega| * step is at most 2e-9
+        s.doStep(start + step, 1e-3)  # and the run goes on normally
     finally:
         s.freeInstance()

@@ -454,8 +454,14 @@ fmi2Status fmi2DeSerializeFMUstate(fmi2Component c, const fmi2Byte serializedSta
                     MODEL_NAME);
     ModelData d;
     memcpy(&d, serializedState + sizeof h, sizeof d);
-    if (!(d.state & ALL_STATES) || (d.state & (d.state - 1)))
-        return fail(inst, "fmi2DeSerializeFMUstate", "serialized state is corrupt");
+    int corrupt = !(d.state & ALL_STATES) || (d.state & (d.state - 1)) || !isfinite(d.time) ||
+                  !isfinite(d.tolerance) || !isfinite(d.integrator.h_next);
+    for (int i = 0; i < NUM_REALS; i++) corrupt |= !isfinite(d.r[i]);
+    for (int k = 0; k < NUM_INPUTS; k++) {
+        corrupt |= !isfinite(d.input_anchor_time[k]);
+        for (int n = 0; n < MAX_INPUT_DERIVATIVE_ORDER; n++) corrupt |= !isfinite(d.input_derivatives[k][n]);
+    }
+    if (corrupt) return fail(inst, "fmi2DeSerializeFMUstate", "serialized state is corrupt");
     ModelData *s = *FMUstate ? (ModelData *)*FMUstate : malloc(sizeof *s);
     if (!s) return fail(inst, "fmi2DeSerializeFMUstate", "out of memory");
     *s = d;

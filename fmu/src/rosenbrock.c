@@ -112,7 +112,8 @@ int rodas4_integrate(const RosProblem *p, double *t_io, double t_end, double *x,
         int last = 0;
         double h_try = h;
         if (t + 1.01 * h >= t_end) { h_try = t_end - t; last = 1; }
-        if (h_try < 1e-14 * fmax(1.0, fabs(t))) {
+        /* a communication step shorter than this is still taken (as one step) */
+        if (!last && h_try < 1e-14 * fmax(1.0, fabs(t))) {
             snprintf(msg, msg_len, "integrator step size underflow (h = %g) at t = %.17g", h_try, t);
             *t_io = t;
             return -1;
