@@ -450,7 +450,8 @@ def test_tiny_communication_steps_are_taken(fmus, start, step):
         s.doStep(start, step)
         assert s.getRealStatus(fmi2LastSuccessfulTime) == start + step
         after = s.getReal(out_vr)
-        assert np.allclose(after, before, rtol=0, atol=1e-8)  # |omega| * step is at most 2e-9
+        # |derivative| * step <= 50 * 1e-9: the states barely move
+        assert np.allclose(after, before, rtol=0, atol=1e-7)
         s.doStep(start + step, 1e-3)  # and the run goes on normally
     finally:
         s.freeInstance()
