@@ -1,0 +1,570 @@
+"""Convergence conditions of the learning laws on the linearised pendulum.
+
+Continuous time (Arimoto)
+    :func:`arimoto` evaluates ``||I - CB G||`` (previous cycle) and
+    ``||(I + CB G)^-1||`` (current cycle) for a learning gain ``G``;
+    :func:`continuous_conditions` does it over ``t in [0, T]`` for the
+    exponential gain ``G(t) = exp(n t) G0``.  D-type learning on position
+    errors learns from the velocity error, so ``C`` is the velocity output
+    (relative degree one) and ``CB`` the input-to-acceleration matrix.
+Sampled loop
+    :func:`sampled_loop_radius`, :func:`critical_step` and
+    :func:`digital_gain_limit`: is the current-cycle feedback stable when it
+    is sampled at the communication step?
+Lifted (trial domain)
+    :func:`lifted_conditions`: ``rho(I - P L)``, ``||I - P L||`` and
+    ``||(I + P L)^-1||`` from the structured lifted operators;
+    :func:`frequency_condition`: ``sup_w |Q (1 - e^{jw} L P(e^{jw}))|``;
+    :func:`iteration_operator`: the per-trial map of a law from
+    :mod:`ilc.laws` exactly as the master runs it (:class:`ilc.lifted.TrialModel`).
+"""
+
+import numpy as np
+import scipy.linalg as sla
+from scipy.sparse.linalg import LinearOperator
+
+from . import lifted as lf
+
+__all__ = ["arimoto", "learned_signal", "continuous_conditions", "sampled_loop_radius",
+           "critical_step", "digital_gain_limit", "lifted_conditions",
+           "frequency_condition", "frequency_response", "iteration_operator",
+           "operator_spectral_radius", "q_filter_matrix", "q_filter_response"]
+
+
+def _norm(M):
+    return float(np.linalg.norm(M, 2)) if M.size else 0.0
+
+
+def _rho(M):
+    return float(np.max(np.abs(np.linalg.eigvals(M)))) if M.size else 0.0
+
+
+def arimoto(CB, gain):
+    """Arimoto's contraction conditions for one learning gain.
+
+    Parameters
+    ----------
+    CB : array_like, shape (p, m)
+        First Markov parameter of the learned output (relative degree one).
+    gain : array_like, shape (m, p)
+        Learning gain ``G`` from the learned error to the inputs.
+
+    Returns
+    -------
+    dict
+        ``previous`` = ``||I - CB G||_2`` and ``previous_rho`` its spectral
+        radius (previous-cycle law converges if < 1), ``current`` =
+        ``||(I + CB G)^-1||_2`` and ``current_rho`` (current-cycle law), and
+        the input-side ``input_previous`` = ``||I - G CB||_2``,
+        ``input_current`` = ``||(I + G CB)^-1||_2``.  For ``p > m`` (more
+        learned outputs than inputs) the output-side matrices keep an
+        eigenvalue 1 whatever ``G`` is.
+
+    Examples
+    --------
+    >>> r = arimoto([[2.0]], [[0.25]])
+    >>> r["previous"], r["current"]
+    (0.5, 0.6666666666666666)
+    """
+    CB = np.atleast_2d(np.asarray(CB, dtype=float))
+    G = np.atleast_2d(np.asarray(gain, dtype=float))
+    p, m = CB.shape
+    if G.shape != (m, p):
+        raise ValueError(f"gain must have shape ({m}, {p}) for CB of shape {CB.shape}, "
+                         f"got {G.shape}")
+    Mo = CB @ G
+    Mi = G @ CB
+    out = {}
+    for side, M, k in (("", Mo, p), ("input_", Mi, m)):
+        prev = np.eye(k) - M
+        try:
+            cur = np.linalg.inv(np.eye(k) + M)
+        except np.linalg.LinAlgError:
+            cur = np.full((k, k), np.inf)
+        out[side + "previous"] = _norm(prev)
+        out[side + "previous_rho"] = _rho(prev)
+        out[side + "current"] = _norm(cur) if np.all(np.isfinite(cur)) else np.inf
+        out[side + "current_rho"] = _rho(cur) if np.all(np.isfinite(cur)) else np.inf
+    return out
+
+
+def learned_signal(K, actuation=(0, 1)):
+    """Learned output and gain of a PD learning/feedback operator.
+
+    A gain ``u = K e`` (``K``: 2x4 on ``[e1, e2, e3, e4]``) restricted to the
+    actuated rows is written ``u = S (C_z e)`` with ``S`` diagonal (each
+    row's velocity gain, or its position gain if that is zero) so that
+    ``z = C_z x`` is the signal the law learns from: ``C_z = [0 I]`` (the
+    velocities) for D-type gains, ``[Kd^-1 Kp  I]`` for PD.
+
+    Returns
+    -------
+    Cz : ndarray, shape (m, 4)
+    S : ndarray, shape (m, m)
+    """
+    K = np.asarray(K, dtype=float)
+    if K.shape != (2, 4):
+        raise ValueError(f"K must have shape (2, 4), got {K.shape}")
+    rows = K[list(actuation)]
+    scale = []
+    for j, r in zip(actuation, rows):
+        s = r[2 + j] if r[2 + j] else (r[j] if r[j] else np.max(np.abs(r)))
+        if s == 0:
+            raise ValueError(f"gain row {j} (torque {('tau_pivot', 'tau_motor')[j]}) is zero")
+        scale.append(s)
+    S = np.diag(scale)
+    return rows / np.array(scale)[:, None], S
+
+
+def continuous_conditions(CB, gain, rate=0.0, horizon=0.0, n_grid=301):
+    """Arimoto conditions over ``t in [0, T]`` for ``G(t) = exp(n t) G0``.
+
+    Parameters
+    ----------
+    CB : array_like (p, m)
+    gain : array_like (m, p)
+        ``G0``.
+    rate : float
+        ``n`` (0: constant gain).
+    horizon : float
+        ``T``.
+    n_grid : int
+        Time samples (the previous-cycle norm is convex in ``exp(n t)``, so
+        its maximum is at an end point; the grid serves the current-cycle one).
+
+    Returns
+    -------
+    dict
+        ``t``, per-time arrays ``previous``, ``current``, ``previous_rho``,
+        ``current_rho``, ``input_previous``, ``input_current``, their
+        maxima over ``t`` (``max_previous``, ...), and ``CB_gain`` =
+        ``CB G0`` (the rate matrix; with velocity outputs and Kd in N m s/rad
+        it has units 1/s).
+    """
+    t = np.linspace(0.0, float(horizon), int(n_grid)) if horizon > 0 else np.zeros(1)
+    lam = np.exp(float(rate) * t)
+    G0 = np.atleast_2d(np.asarray(gain, dtype=float))
+    rows = [arimoto(CB, l * G0) for l in lam]
+    out = {"t": t, "weight": lam, "CB_gain": np.atleast_2d(CB) @ G0}
+    for key in rows[0]:
+        vals = np.array([r[key] for r in rows])
+        out[key] = vals
+        out["max_" + key] = float(np.max(vals))
+    return out
+
+
+def _zoh(A, B, h):
+    n, m = B.shape
+    M = np.zeros((n + m, n + m))
+    M[:n, :n], M[:n, n:] = A, B
+    E = sla.expm(M * h)
+    return E[:n, :n], E[:n, n:]
+
+
+def _act_gain(gain, actuation):
+    K = np.asarray(gain.K if hasattr(gain, "K") else gain, dtype=float)
+    rate = float(getattr(gain, "rate", 0.0))
+    return K[list(actuation)], rate
+
+
+def sampled_loop_radius(sys, gain, h, horizon=0.0, actuation=None):
+    """Spectral radius of the current-cycle feedback sampled at step ``h``.
+
+    The loop ``u(t_i) = exp(n t_i) K (x_ref - x)(t_i)`` held over each step
+    (zero-order hold), for the smallest and largest weight on ``[0, T]``.
+
+    Parameters
+    ----------
+    sys : control.StateSpace
+        Continuous model (states ``[theta1, theta2, omega1, omega2]``,
+        actuated torques as inputs).
+    gain : ilc.laws.Gain or array (2, 4)
+    h : float
+    horizon : float
+    actuation : sequence of int, optional
+
+    Returns
+    -------
+    dict
+        ``rho`` (worst discrete spectral radius), ``rho_by_weight``,
+        ``continuous_poles`` (at the largest weight) and ``rho_continuous``
+        = ``max |exp(s h)|`` of the continuous loop (what sampling should keep).
+    """
+    A, B = np.asarray(sys.A, float), np.asarray(sys.B, float)
+    actuation = _default_actuation(B, actuation)
+    K, rate = _act_gain(gain, actuation)
+    Ad, Bd = _zoh(A, B, float(h))
+    weights = sorted({1.0, float(np.exp(rate * horizon))})
+    rhos = [_rho(Ad - w * Bd @ K) for w in weights]
+    poles = np.linalg.eigvals(A - weights[-1] * B @ K)
+    return {"rho": max(rhos), "rho_by_weight": dict(zip(weights, rhos)),
+            "continuous_poles": poles,
+            "rho_continuous": float(np.max(np.abs(np.exp(poles * h))))}
+
+
+def _default_actuation(B, actuation):
+    if actuation is None:
+        return [0, 1] if B.shape[1] == 2 else [1]
+    return list(actuation)
+
+
+def _stable(sys, K, h, margin):
+    A, B = np.asarray(sys.A, float), np.asarray(sys.B, float)
+    Ad, Bd = _zoh(A, B, h)
+    rd = _rho(Ad - Bd @ K)
+    rc = float(np.max(np.abs(np.exp(np.linalg.eigvals(A - B @ K) * h))))
+    return rd <= max(1.0, rc) * (1.0 + margin)
+
+
+def critical_step(sys, gain, horizon=0.0, actuation=None, h_max=1.0, margin=1e-9):
+    """Largest step ``h`` at which the sampled loop is as stable as the continuous one.
+
+    "As stable" means ``rho(A_d - B_d K) <= max(1, max|exp(s h)|)``, the
+    continuous loop's own growth per step; checked at the largest gain
+    weight on ``[0, T]``.  Bisection on a log scale.
+
+    Returns
+    -------
+    float
+    """
+    A, B = np.asarray(sys.A, float), np.asarray(sys.B, float)
+    actuation = _default_actuation(B, actuation)
+    K, rate = _act_gain(gain, actuation)
+    K = K * max(1.0, float(np.exp(rate * horizon)))
+    if _stable(sys, K, h_max, margin):
+        return h_max
+    lo, hi = 0.0, h_max
+    h = h_max
+    while not _stable(sys, K, h, margin):
+        hi = h
+        h /= 4.0
+        if h < 1e-14:
+            return 0.0
+    lo = h
+    for _ in range(80):
+        mid = np.sqrt(lo * hi)
+        if _stable(sys, K, mid, margin):
+            lo = mid
+        else:
+            hi = mid
+        if hi / lo < 1.0 + 1e-6:
+            break
+    return lo
+
+
+def digital_gain_limit(sys, gain, h, horizon=0.0, actuation=None, margin=1e-9,
+                       scales=None):
+    """How much of a feedback gain a digital loop at step ``h`` can have.
+
+    Scales the whole gain by ``s`` and finds the largest ``s`` for which the
+    sampled loop is as stable as the continuous one (see
+    :func:`critical_step`), at the largest weight on ``[0, T]``.
+
+    Returns
+    -------
+    dict
+        ``scale`` (largest stable scale, 0 if none on the scan),
+        ``gain`` (``scale`` times the actuated gain rows), ``scan``
+        (``(scales, rho_digital, rho_continuous)`` arrays).
+    """
+    A, B = np.asarray(sys.A, float), np.asarray(sys.B, float)
+    actuation = _default_actuation(B, actuation)
+    K, rate = _act_gain(gain, actuation)
+    K = K * max(1.0, float(np.exp(rate * horizon)))
+    if scales is None:
+        scales = np.logspace(-6, 0, 241)
+    Ad, Bd = _zoh(A, B, float(h))
+    rd = np.array([_rho(Ad - s * Bd @ K) for s in scales])
+    rc = np.array([float(np.max(np.abs(np.exp(np.linalg.eigvals(A - s * B @ K) * h))))
+                   for s in scales])
+    ok = rd <= np.maximum(1.0, rc) * (1.0 + margin)
+    best = 0.0
+    if ok.any():
+        i = int(np.max(np.nonzero(ok)[0]))
+        best = float(scales[i])
+        if i + 1 < len(scales):   # refine between the last stable and the next scale
+            lo, hi = best, float(scales[i + 1])
+            for _ in range(60):
+                mid = np.sqrt(lo * hi)
+                if _stable(sys, mid * K, h, margin):
+                    lo = mid
+                else:
+                    hi = mid
+                if hi / lo < 1.0 + 1e-6:
+                    break
+            best = lo
+    return {"scale": best, "gain": best * K, "scan": (np.asarray(scales), rd, rc)}
+
+
+# ------------------------------------------------------------------ lifted
+def lifted_conditions(sysd, gains, n=None, structured=True, tol=1e-8):
+    """Lifted convergence numbers of ``u_{k+1} = u_k + L e_k`` on model ``sysd``.
+
+    ``P`` is the shift-convention lifted matrix of ``sysd`` (learned output,
+    relative degree one) and ``L = diag(L_0 .. L_{n-1})``.
+
+    Parameters
+    ----------
+    sysd : control.StateSpace (discrete) or tuple (A, B, C)
+    gains : ndarray, shape (n, m, p) or (m, p)
+    n : int, optional
+        Steps (when ``gains`` is one matrix).
+    structured : bool
+        Use the FFT / chunked operators (True) or dense matrices.
+
+    Returns
+    -------
+    dict
+        ``rho_previous`` = ``rho(I - P L)`` (asymptotic, exact from the
+        diagonal blocks ``I - C B L_i``), ``norm_previous`` = ``||I - P L||``
+        (monotonic), ``norm_current`` = ``||(I + P L)^-1||`` and
+        ``rho_current`` (current-cycle law), ``norm_P``.  The structured
+        norms are exact to ``tol`` (:func:`ilc.lifted.stack_norm`).
+    """
+    A, B, C, D = lf._abcd(sysd)
+    gains = np.asarray(gains, dtype=float)
+    if gains.ndim == 2:
+        if n is None:
+            raise ValueError("n is needed when gains is a single matrix")
+        gains = np.broadcast_to(gains, (int(n),) + gains.shape)
+    n = gains.shape[0]
+    p, m = C.shape[0], B.shape[1]
+    if gains.shape[1:] != (m, p):
+        raise ValueError(f"gains must be (n, {m}, {p}), got {gains.shape}")
+    CB = C @ B
+    diag_prev = np.eye(p)[None] - np.einsum("pm,nmq->npq", CB, gains)
+    diag_cur = np.linalg.inv(np.eye(p)[None] + np.einsum("pm,nmq->npq", CB, gains))
+    out = {"rho_previous": lf.block_diagonal_spectral_radius(diag_prev),
+           "rho_current": lf.block_diagonal_spectral_radius(diag_cur)}
+    if structured:
+        P = lf.BlockToeplitz.from_system((A, B, C), n)
+        Lop = lf.BlockDiagonal(gains)
+        const = bool(np.all(gains == gains[0]))
+        g, ng = (gains[0], n) if const else (gains, None)
+        out["norm_P"] = lf.stack_norm(lf.StateSpaceStack.shift((A, B, C), n), P, rtol=tol)
+        out["norm_previous"] = lf.stack_norm(
+            lf.StateSpaceStack.previous_cycle((A, B, C), g, ng),
+            lf.identity(n * p) - P @ Lop, rtol=tol)
+        out["norm_current"] = lf.stack_norm(
+            lf.StateSpaceStack.current_cycle((A, B, C), g, ng),
+            lf.FeedbackInverse((A, B, C), gains), rtol=tol)
+    else:
+        P = lf.lifted_matrix((A, B, C), n)
+        Ld = sla.block_diag(*gains)
+        out["norm_P"] = lf.norm2(P)
+        out["norm_previous"] = lf.norm2(np.eye(n * p) - P @ Ld)
+        out["norm_current"] = lf.norm2(np.linalg.inv(np.eye(n * p) + P @ Ld))
+    return out
+
+
+def frequency_response(sysd, omega):
+    """``P(e^{jw})`` of a discrete model, shape (len(w), p, m); ``w`` in rad/sample."""
+    A, B, C, D = lf._abcd(sysd)
+    n = A.shape[0]
+    z = np.exp(1j * np.asarray(omega, dtype=float))
+    return np.array([C @ np.linalg.solve(zk * np.eye(n) - A, B) + D for zk in z])
+
+
+def q_filter_response(q_filter, h, omega):
+    """Frequency response of a zero-phase :class:`ilc.laws.QFilter` (real, >= 0)."""
+    from scipy.signal import butter, sosfreqz
+
+    nyquist = np.pi / h
+    sos = butter(q_filter.order, q_filter.cutoff / nyquist, output="sos")
+    _, H = sosfreqz(sos, worN=np.asarray(omega, dtype=float))
+    return np.abs(H) ** 2
+
+
+def frequency_condition(sysd, gain, q=None, omega=None, lead=1):
+    """Frequency-domain sufficient condition ``sup_w s_max(Q (I - e^{jw lead} P L))``.
+
+    Parameters
+    ----------
+    sysd : discrete model (stable; the condition means nothing otherwise)
+    gain : array_like (m, p)
+        ``L``.
+    q : array_like, optional
+        ``|Q(e^{jw})|`` on ``omega`` (default 1).
+    omega : array_like, optional
+        Frequencies in rad/sample on ``(0, pi]`` (default 2000 log-spaced).
+    lead : int
+        Time shift of the learning in steps (1 for ``e_k(t + h)``).
+
+    Returns
+    -------
+    sup : float
+    omega : ndarray
+    sigma : ndarray
+        ``s_max`` at each frequency.
+    stable : bool
+        Whether ``sysd`` is stable (if not, ``sup`` is not a certificate).
+    """
+    A = lf._abcd(sysd)[0]
+    if omega is None:
+        omega = np.concatenate([np.logspace(-6, np.log10(np.pi), 2000)])
+    omega = np.asarray(omega, dtype=float)
+    L = np.atleast_2d(np.asarray(gain, dtype=float))
+    Pw = frequency_response(sysd, omega)
+    p = Pw.shape[1]
+    zl = np.exp(1j * lead * omega)
+    Mw = np.eye(p)[None] - zl[:, None, None] * np.einsum("wpm,mq->wpq", Pw, L)
+    sig = np.linalg.svd(Mw, compute_uv=False)[:, 0]
+    if q is not None:
+        sig = sig * np.asarray(q, dtype=float)
+    stable = bool(np.max(np.abs(np.linalg.eigvals(A))) < 1.0)
+    return float(np.max(sig)), omega, sig, stable
+
+
+# --------------------------------------------------------- iteration maps
+def q_filter_matrix(q_filter, t):
+    """Dense matrix of a zero-phase Q-filter on the grid ``t`` (one channel)."""
+    n = len(t)
+    return np.asarray(q_filter(t, np.eye(n)))
+
+
+def _law_parts(law):
+    """(current-cycle gain or None, previous-cycle gain or None, shift)."""
+    from .laws import Combined, CurrentCycle, PreviousCycle
+
+    if isinstance(law, CurrentCycle):
+        return law.feedback, None, 0
+    if isinstance(law, PreviousCycle):
+        return None, law.learning, law.shift
+    if isinstance(law, Combined):
+        return law.feedback, law.learning, law.shift
+    if hasattr(law, "learning_operator"):
+        return None, None, 0
+    raise ValueError(f"no lifted model for the law {type(law).__name__} "
+                     f"(supported: CurrentCycle, PreviousCycle, Combined, NormOptimal)")
+
+
+def _gain_op(model, gain, shift):
+    """Operator e(t_1..t_N) (4 ch) -> du(t_0..t_N) (m ch) of ``exp(n t) K e(t + s h)``."""
+    n, m = model.n, model.m
+    K = np.asarray(gain.K, float)[model.actuation]
+    lam = np.exp(gain.rate * model.t)
+    # node i uses e(min(i + s, N)); node index j of e in the vector is j - 1
+    src = np.minimum(np.arange(n + 1) + shift, n)
+
+    def mv(E):
+        E = np.asarray(E).reshape(n, 4, -1)
+        out = np.zeros((n + 1, m, E.shape[2]))
+        ok = src >= 1
+        out[ok] = lam[ok, None, None] * np.einsum("mq,iqr->imr", K, E[src[ok] - 1])
+        return out.reshape((n + 1) * m, -1)
+
+    def rmv(U):
+        U = np.asarray(U).reshape(n + 1, m, -1)
+        out = np.zeros((n, 4, U.shape[2]))
+        for i in np.nonzero(src >= 1)[0]:
+            out[src[i] - 1] += lam[i] * (K.T @ U[i])
+        return out.reshape(n * 4, -1)
+
+    return LinearOperator(((n + 1) * m, 4 * n), matmat=mv, rmatmat=rmv,
+                          matvec=lambda v: mv(v.reshape(-1, 1)).ravel(),
+                          rmatvec=lambda v: rmv(v.reshape(-1, 1)).ravel(), dtype=np.float64)
+
+
+def _channel_select(n, channels):
+    """Operator picking error channels from the 4-channel lifted error."""
+    idx = (np.arange(n)[:, None] * 4 + np.asarray(channels)[None, :]).ravel()
+    k = len(channels)
+
+    def mv(E):
+        return np.asarray(E)[idx]
+
+    def rmv(Z):
+        Z = np.asarray(Z)
+        out = np.zeros((n * 4,) + Z.shape[1:])
+        out[idx] = Z
+        return out
+
+    return LinearOperator((n * k, n * 4), matvec=mv, rmatvec=rmv, matmat=mv, rmatmat=rmv,
+                          dtype=np.float64)
+
+
+def iteration_operator(model, law, channels=(0, 1, 2, 3)):
+    """Per-trial map of a learning law on the linear trial model.
+
+    Without a Q-filter the error obeys ``e_{k+1} = E e_k`` with
+    ``E = I - G L`` (``G``: :attr:`ilc.lifted.TrialModel.G`, ``L``: the
+    law's update from the error of trial ``k``, including the current-cycle
+    torque it stores).  With a Q-filter the input obeys
+    ``u_{k+1} - u* = Q (I - L G) (u_k - u*)``; that map is returned.
+
+    Parameters
+    ----------
+    model : ilc.lifted.TrialModel
+        Must apply the law's current-cycle feedback.
+    law : ilc.laws.LearningLaw
+    channels : sequence of int
+        Error channels of ``E`` (others are still part of the dynamics:
+        ``E`` is restricted by selection, so it is exact only if the law
+        ignores the dropped channels).
+
+    Returns
+    -------
+    op : LinearOperator
+    space : {"error", "input"}
+    """
+    fb, learn, shift = _law_parts(law)
+    if fb is not None and (model.feedback is None or not (
+            np.array_equal(model.feedback.K, fb.K) and model.feedback.rate == fb.rate)):
+        raise ValueError("the trial model does not apply the law's current-cycle feedback")
+    parts = []
+    if fb is not None:
+        parts.append(_gain_op(model, fb, 0))
+    if learn is not None:
+        parts.append(_gain_op(model, learn, shift))
+    if hasattr(law, "learning_operator"):
+        parts.append(law.learning_operator())
+    L = parts[0]
+    for extra in parts[1:]:
+        L = L + extra
+    G = model.G
+    channels = list(channels)
+    if getattr(law, "q_filter", None) is None:
+        E = lf.identity(4 * model.n) - G @ L
+        if channels != [0, 1, 2, 3]:
+            S = _channel_select(model.n, channels)
+            E = S @ E @ S.T
+        return E, "error"
+    Q1 = q_filter_matrix(law.q_filter, model.t)
+    m = model.m
+
+    def qapply(U, T=False):
+        U = np.asarray(U)
+        r = U.shape[1]
+        X = U.reshape(model.n + 1, m * r)
+        Y = (Q1.T if T else Q1) @ X
+        return Y.reshape(-1, r)
+
+    Qop = LinearOperator(((model.n + 1) * m,) * 2,
+                         matmat=qapply, rmatmat=lambda U: qapply(U, True),
+                         matvec=lambda v: qapply(v.reshape(-1, 1)).ravel(),
+                         rmatvec=lambda v: qapply(v.reshape(-1, 1), True).ravel(),
+                         dtype=np.float64)
+    T = Qop @ (lf.identity((model.n + 1) * m) - L @ G)
+    return T, "input"
+
+
+def operator_spectral_radius(op, tol=1e-8, maxiter=None):
+    """Largest eigenvalue modulus of a (non-symmetric) operator.
+
+    Dense eigenvalues up to 600 columns, ARPACK (``eigs``) above.
+    """
+    from scipy.sparse.linalg import ArpackNoConvergence, eigs
+
+    if isinstance(op, np.ndarray):
+        return _rho(op)
+    if op.shape[0] <= 600:
+        return _rho(lf.dense(op))
+    v0 = np.random.default_rng(1).standard_normal(op.shape[0])
+    try:
+        vals = eigs(op, k=1, which="LM", tol=tol, v0=v0, maxiter=maxiter,
+                    return_eigenvectors=False)
+    except ArpackNoConvergence as exc:
+        vals = exc.eigenvalues
+        if len(vals) == 0:
+            return float("nan")
+    return float(np.max(np.abs(vals)))

@@ -1,0 +1,944 @@
+"""Lifted (trial-domain) models of sampled linear systems.
+
+Over a trial of ``N`` communication steps a sampled system maps the input
+sequence ``u(t_0) .. u(t_{N-1})`` (zero-order hold) to the output sequence
+``y(t_1) .. y(t_N)``: the one-step shift gives a relative-degree-one output
+a nonzero diagonal.  The *lifted* matrix of that map is block lower
+triangular Toeplitz,
+
+    P[i, j] = C A^(i-j) B   (i >= j),
+
+built from the Markov parameters of the discrete model (computed from the
+model, not estimated from data).  Lifted vectors are stacked time-major:
+``v.reshape(N, m)[i]`` is the sample at step ``i``.
+
+The matrix never has to be formed: :class:`BlockToeplitz` applies it (and
+its transpose) by FFT convolution, :class:`FeedbackInverse` applies
+``(I + P L)^-1`` for block-diagonal (time-varying) ``L`` by chunked block
+forward substitution, and :func:`norm2` finds 2-norms of such operators by
+Lanczos iteration.  :func:`lifted_matrix` gives the dense matrix for small
+sizes and for checking.
+"""
+
+import numpy as np
+import scipy.linalg as sla
+from scipy.fft import irfft, next_fast_len, rfft
+from scipy.sparse.linalg import LinearOperator, aslinearoperator, eigsh
+
+import control
+
+__all__ = ["c2d", "shift_realization", "markov_parameters", "lifted_matrix",
+           "BlockToeplitz", "BlockDiagonal", "FeedbackInverse", "LTVSystem",
+           "identity", "norm2", "dense", "block_diagonal_spectral_radius",
+           "input_stencil", "polynomial_hold", "TrialModel", "StateSpaceStack",
+           "lanczos_norm", "stack_norm"]
+
+
+def c2d(sys, h, method="zoh"):
+    """Discretise a continuous model at the communication step ``h``.
+
+    Thin wrapper of :func:`control.c2d` that checks ``h``.
+    """
+    h = float(h)
+    if not (np.isfinite(h) and h > 0):
+        raise ValueError(f"step h must be a positive number, got {h!r}")
+    if not control.isctime(sys, strict=True):
+        raise ValueError("c2d needs a continuous-time system")
+    return control.c2d(sys, h, method=method)
+
+
+def _abcd(sysd):
+    if isinstance(sysd, (tuple, list)):
+        A, B, C = (np.atleast_2d(np.asarray(X, dtype=float)) for X in sysd[:3])
+        D = (np.zeros((C.shape[0], B.shape[1])) if len(sysd) < 4
+             else np.atleast_2d(np.asarray(sysd[3], dtype=float)))
+        return A, B, C, D
+    if not control.isdtime(sysd, strict=True):
+        raise ValueError("lifted models need a discrete-time system (use c2d)")
+    return (np.asarray(sysd.A, float), np.asarray(sysd.B, float),
+            np.asarray(sysd.C, float), np.asarray(sysd.D, float))
+
+
+def shift_realization(sysd):
+    """Realisation ``(A, B, C A, C B)`` of the one-step-ahead output map.
+
+    The output ``z_i = y(t_{i+1})`` of ``x_{i+1} = A x_i + B u_i`` is
+    ``C A x_i + C B u_i``; its lifted matrix is the shift-convention ``P``.
+    """
+    A, B, C, D = _abcd(sysd)
+    if np.any(D):
+        raise ValueError("the shift convention needs a strictly proper system (D = 0)")
+    return A, B, C @ A, C @ B
+
+
+def markov_parameters(sysd, n):
+    """First ``n`` Markov parameters ``C A^k B`` (k = 0..n-1) of a discrete model.
+
+    Parameters
+    ----------
+    sysd : control.StateSpace (discrete) or tuple (A, B, C[, D])
+    n : int
+
+    Returns
+    -------
+    ndarray, shape (n, p, m)
+        ``M[k] = C A^k B``, the blocks of the shift-convention lifted matrix.
+    """
+    A, B, C, _ = _abcd(sysd)
+    n = int(n)
+    if n < 1:
+        raise ValueError(f"number of Markov parameters must be positive, got {n}")
+    out = np.empty((n, C.shape[0], B.shape[1]))
+    X = B.copy()
+    for k in range(n):
+        out[k] = C @ X
+        X = A @ X
+    return out
+
+
+def _toeplitz_dense(markov):
+    n, p, m = markov.shape
+    P = np.zeros((n * p, n * m))
+    for k in range(n):
+        blk = markov[k]
+        for j in range(n - k):
+            P[(j + k) * p:(j + k + 1) * p, j * m:(j + 1) * m] = blk
+    return P
+
+
+def lifted_matrix(sysd, n):
+    """Dense lifted matrix ``P`` (n p x n m) of a discrete model, shift convention.
+
+    For checks and small sizes; see :class:`BlockToeplitz` for large ``n``.
+    """
+    return _toeplitz_dense(markov_parameters(sysd, n))
+
+
+class BlockToeplitz(LinearOperator):
+    """Block lower-triangular Toeplitz operator applied by FFT convolution.
+
+    Parameters
+    ----------
+    markov : ndarray, shape (n, p, m)
+        First block column ``M[0], M[1], ...`` (``P[i, j] = M[i - j]``).
+
+    Notes
+    -----
+    Memory is O(n p m) and one product costs O(n log n p m); the dense
+    matrix would need (n p)(n m) numbers.
+    """
+
+    def __init__(self, markov):
+        markov = np.asarray(markov, dtype=float)
+        if markov.ndim != 3:
+            raise ValueError(f"markov must have shape (n, p, m), got {markov.shape}")
+        n, p, m = markov.shape
+        self.markov = markov
+        self.n, self.p, self.m = n, p, m
+        self._nfft = next_fast_len(2 * n - 1, real=True)
+        self._Mf = rfft(markov, n=self._nfft, axis=0)
+        super().__init__(dtype=np.float64, shape=(n * p, n * m))
+
+    @classmethod
+    def from_system(cls, sysd, n):
+        """Operator of the lifted matrix of a discrete model (shift convention)."""
+        return cls(markov_parameters(sysd, n))
+
+    def _conv(self, Mf, V, k_out):
+        # V: (n, k_in, r) time-major blocks -> (n, k_out, r)
+        Vf = rfft(V, n=self._nfft, axis=0)
+        Yf = np.einsum("fab,fbr->far", Mf, Vf)
+        return irfft(Yf, n=self._nfft, axis=0)[:self.n]
+
+    def _matmat(self, X):
+        X = np.asarray(X)
+        r = X.shape[1]
+        Y = self._conv(self._Mf, X.reshape(self.n, self.m, r), self.p)
+        return Y.reshape(self.n * self.p, r)
+
+    def _rmatmat(self, X):
+        X = np.asarray(X)
+        r = X.shape[1]
+        Z = X.reshape(self.n, self.p, r)[::-1]
+        Y = self._conv(np.swapaxes(self._Mf, 1, 2), Z, self.m)[::-1]
+        return Y.reshape(self.n * self.m, r)
+
+    def _matvec(self, x):
+        return self._matmat(np.reshape(x, (-1, 1))).ravel()
+
+    def _rmatvec(self, x):
+        return self._rmatmat(np.reshape(x, (-1, 1))).ravel()
+
+    def _adjoint(self):
+        return _Adjoint(self)
+
+    def todense(self):
+        """The dense matrix (small sizes only)."""
+        return _toeplitz_dense(self.markov)
+
+
+class _Adjoint(LinearOperator):
+    def __init__(self, op):
+        self.op = op
+        super().__init__(dtype=op.dtype, shape=(op.shape[1], op.shape[0]))
+
+    def _matmat(self, X):
+        return self.op._rmatmat(X)
+
+    def _rmatmat(self, X):
+        return self.op._matmat(X)
+
+    def _matvec(self, x):
+        return self.op._rmatvec(x)
+
+    def _rmatvec(self, x):
+        return self.op._matvec(x)
+
+    def _adjoint(self):
+        return self.op
+
+
+class BlockDiagonal(LinearOperator):
+    """Block-diagonal operator ``diag(L_0, .., L_{n-1})`` (time-varying gain).
+
+    Parameters
+    ----------
+    blocks : ndarray, shape (n, a, b)
+    """
+
+    def __init__(self, blocks):
+        blocks = np.asarray(blocks, dtype=float)
+        if blocks.ndim != 3:
+            raise ValueError(f"blocks must have shape (n, a, b), got {blocks.shape}")
+        self.blocks = blocks
+        n, a, b = blocks.shape
+        self.n, self.a, self.b = n, a, b
+        super().__init__(dtype=np.float64, shape=(n * a, n * b))
+
+    def _matmat(self, X):
+        r = X.shape[1]
+        Y = np.einsum("nab,nbr->nar", self.blocks, np.asarray(X).reshape(self.n, self.b, r))
+        return Y.reshape(self.n * self.a, r)
+
+    def _rmatmat(self, X):
+        r = X.shape[1]
+        Y = np.einsum("nab,nar->nbr", self.blocks, np.asarray(X).reshape(self.n, self.a, r))
+        return Y.reshape(self.n * self.b, r)
+
+    def _matvec(self, x):
+        return self._matmat(np.reshape(x, (-1, 1))).ravel()
+
+    def _rmatvec(self, x):
+        return self._rmatmat(np.reshape(x, (-1, 1))).ravel()
+
+    def _adjoint(self):
+        return _Adjoint(self)
+
+    def todense(self):
+        return sla.block_diag(*self.blocks)
+
+
+def identity(size):
+    """Identity operator of the given size."""
+    return _Identity(int(size))
+
+
+class _Identity(LinearOperator):
+    def __init__(self, size):
+        super().__init__(dtype=np.float64, shape=(size, size))
+
+    def _matmat(self, X):
+        return np.asarray(X)
+
+    _rmatmat = _matmat
+
+    def _matvec(self, x):
+        return np.asarray(x)
+
+    _rmatvec = _matvec
+
+    def _adjoint(self):
+        return self
+
+
+class FeedbackInverse(LinearOperator):
+    """``(I + P L)^-1`` by chunked block forward substitution.
+
+    ``P`` is the shift-convention lifted matrix of a discrete model and
+    ``L = diag(L_0, .., L_{n-1})`` a (time-varying) gain from outputs to
+    inputs.  ``I + P L`` is block lower triangular; each chunk of ``b``
+    steps is solved densely (LU) and the earlier chunks enter through the
+    model's state, so one product costs O(n b p^2) and no n x n matrix is
+    formed.  This is the lifted map of the current-cycle law
+    ``e_{k+1} = (I + P L)^-1 e_k``.
+
+    Parameters
+    ----------
+    sysd : control.StateSpace (discrete) or tuple (A, B, C)
+    gains : ndarray, shape (n, m, p) or (m, p)
+        ``L_i``; a single matrix is used at every step.
+    n : int, optional
+        Number of steps (needed when ``gains`` is a single matrix).
+    chunk : int, optional
+        Block size ``b`` of the substitution.
+    """
+
+    def __init__(self, sysd, gains, n=None, chunk=64):
+        A, B, Cs, Ds = shift_realization(sysd)
+        gains = np.asarray(gains, dtype=float)
+        if gains.ndim == 2:
+            if n is None:
+                raise ValueError("n is needed when gains is a single matrix")
+            gains = np.broadcast_to(gains, (int(n),) + gains.shape)
+        n, m, p = gains.shape
+        if (m, p) != (B.shape[1], Cs.shape[0]):
+            raise ValueError(f"gains must be (n, {B.shape[1]}, {Cs.shape[0]}) for this "
+                             f"model, got {gains.shape}")
+        b = max(1, min(int(chunk), n))
+        nc = -(-n // b)
+        pad = nc * b - n
+        if pad:
+            gains = np.concatenate([gains, np.zeros((pad, m, p))])
+        self.n, self.p, self.m, self.b, self.nc = n, p, m, b, nc
+        nx = A.shape[0]
+        # chunk matrices: O (b p x nx), R (nx x b m), Pb (b p x b m), Ab = A^b
+        O = np.empty((b, p, nx))
+        R = np.empty((nx, b, m))
+        X = np.eye(nx)
+        for k in range(b):
+            O[k] = Cs @ X
+            X = A @ X
+        self._Ab = X
+        Y = B.copy()
+        for k in range(b - 1, -1, -1):
+            R[:, k] = Y
+            Y = A @ Y
+        mk = np.empty((b, p, m))
+        mk[0] = Ds
+        if b > 1:
+            mk[1:] = _shifted_markov(A, B, Cs, b)
+        self._O = O.reshape(b * p, nx)
+        self._R = R.reshape(nx, b * m)
+        Pb = _toeplitz_dense(mk)
+        self._L = gains.reshape(nc, b, m, p)
+        self._lu = []
+        eye = np.eye(b * p)
+        for c in range(nc):
+            Lc = sla.block_diag(*self._L[c])
+            self._lu.append(sla.lu_factor(eye + Pb @ Lc))
+        super().__init__(dtype=np.float64, shape=(n * p, n * p))
+
+    def _pad(self, X, width):
+        r = X.shape[1]
+        out = np.zeros((self.nc * self.b * width, r))
+        out[:X.shape[0]] = X
+        return out.reshape(self.nc, self.b * width, r)
+
+    def _matmat(self, E):
+        E = self._pad(np.asarray(E, dtype=float), self.p)
+        r = E.shape[2]
+        W = np.empty_like(E)
+        x = np.zeros((self._Ab.shape[0], r))
+        for c in range(self.nc):
+            W[c] = sla.lu_solve(self._lu[c], E[c] - self._O @ x)
+            V = np.einsum("kmp,kpr->kmr", self._L[c], W[c].reshape(self.b, self.p, r))
+            x = self._Ab @ x + self._R @ V.reshape(self.b * self.m, r)
+        return W.reshape(-1, r)[:self.n * self.p]
+
+    def _rmatmat(self, F):
+        F = self._pad(np.asarray(F, dtype=float), self.p)
+        r = F.shape[2]
+        Z = np.empty_like(F)
+        mu = np.zeros((self._Ab.shape[0], r))
+        for c in range(self.nc - 1, -1, -1):
+            g = (self._R.T @ mu).reshape(self.b, self.m, r)
+            rhs = F[c] - np.einsum("kmp,kmr->kpr", self._L[c], g).reshape(self.b * self.p, r)
+            Z[c] = sla.lu_solve(self._lu[c], rhs, trans=1)
+            mu = self._Ab.T @ mu + self._O.T @ Z[c]
+        return Z.reshape(-1, r)[:self.n * self.p]
+
+    def _matvec(self, x):
+        return self._matmat(np.reshape(x, (-1, 1))).ravel()
+
+    def _rmatvec(self, x):
+        return self._rmatmat(np.reshape(x, (-1, 1))).ravel()
+
+    def _adjoint(self):
+        return _Adjoint(self)
+
+
+def _shifted_markov(A, B, Cs, b):
+    """``Cs A^(k-1) B`` for k = 1..b-1 (blocks below the diagonal)."""
+    out = np.empty((b - 1, Cs.shape[0], B.shape[1]))
+    X = B.copy()
+    for k in range(b - 1):
+        out[k] = Cs @ X
+        X = A @ X
+    return out
+
+
+class LTVSystem(LinearOperator):
+    """Lifted operator of a time-varying discrete model (shift convention).
+
+    ``x_{i+1} = A_i x_i + B_i u_i``, ``z_i = C_{i+1} x_{i+1}`` with
+    ``x_0 = 0``: maps ``u_0..u_{n-1}`` to ``y(t_1)..y(t_n)``.
+
+    Parameters
+    ----------
+    A : ndarray, shape (n, nx, nx)
+    B : ndarray, shape (n, nx, m)
+    C : ndarray, shape (n, p, nx) or (p, nx)
+        Output matrix at ``t_1 .. t_n``.
+    """
+
+    def __init__(self, A, B, C):
+        A, B, C = (np.asarray(X, dtype=float) for X in (A, B, C))
+        n = A.shape[0]
+        if C.ndim == 2:
+            C = np.broadcast_to(C, (n,) + C.shape)
+        if A.ndim != 3 or B.shape[:2] != (n, A.shape[1]) or C.shape[0] != n:
+            raise ValueError("A, B, C must be stacks (n, nx, nx), (n, nx, m), (n, p, nx)")
+        self.A, self.B, self.C = A, B, C
+        self.n, self.p, self.m = n, C.shape[1], B.shape[2]
+        super().__init__(dtype=np.float64, shape=(n * self.p, n * self.m))
+
+    def _matmat(self, U):
+        r = U.shape[1]
+        U = np.asarray(U).reshape(self.n, self.m, r)
+        Y = np.empty((self.n, self.p, r))
+        x = np.zeros((self.A.shape[1], r))
+        for i in range(self.n):
+            x = self.A[i] @ x + self.B[i] @ U[i]
+            Y[i] = self.C[i] @ x
+        return Y.reshape(-1, r)
+
+    def _rmatmat(self, Z):
+        r = Z.shape[1]
+        Z = np.asarray(Z).reshape(self.n, self.p, r)
+        U = np.empty((self.n, self.m, r))
+        lam = np.zeros((self.A.shape[1], r))
+        for i in range(self.n - 1, -1, -1):
+            lam = lam + self.C[i].T @ Z[i]
+            U[i] = self.B[i].T @ lam
+            lam = self.A[i].T @ lam
+        return U.reshape(-1, r)
+
+    def _matvec(self, x):
+        return self._matmat(np.reshape(x, (-1, 1))).ravel()
+
+    def _rmatvec(self, x):
+        return self._rmatmat(np.reshape(x, (-1, 1))).ravel()
+
+    def _adjoint(self):
+        return _Adjoint(self)
+
+
+def dense(op):
+    """Dense matrix of a linear operator (small sizes only)."""
+    if hasattr(op, "todense") and not isinstance(op, np.ndarray):
+        try:
+            return np.asarray(op.todense())
+        except (TypeError, NotImplementedError):
+            pass
+    if isinstance(op, np.ndarray):
+        return op
+    return np.asarray(op @ np.eye(op.shape[1]))
+
+
+def norm2(op, tol=1e-10, ncv=None, maxiter=None):
+    """Largest singular value of a matrix or linear operator.
+
+    Dense arrays (and operators with at most 400 columns) use the SVD;
+    larger operators use Lanczos (:func:`scipy.sparse.linalg.eigsh`) on
+    the smaller of ``op^T op`` and ``op op^T``.
+
+    Parameters
+    ----------
+    op : ndarray or LinearOperator
+    tol : float
+        Relative residual tolerance of the Lanczos iteration; the
+        eigenvalue error is at most ``tol`` relative, so the norm's is at
+        most ``tol / 2``.
+
+    Returns
+    -------
+    float
+    """
+    if isinstance(op, np.ndarray):
+        return float(np.linalg.norm(op, 2)) if op.size else 0.0
+    op = aslinearoperator(op)
+    rows, cols = op.shape
+    if min(rows, cols) <= 400:
+        return float(np.linalg.norm(dense(op), 2))
+    if cols <= rows:
+        gram = LinearOperator((cols, cols), matvec=lambda v: op.rmatvec(op.matvec(v)),
+                              matmat=lambda V: op.rmatmat(op.matmat(V)), dtype=np.float64)
+        size = cols
+    else:
+        gram = LinearOperator((rows, rows), matvec=lambda v: op.matvec(op.rmatvec(v)),
+                              matmat=lambda V: op.matmat(op.rmatmat(V)), dtype=np.float64)
+        size = rows
+    v0 = np.random.default_rng(0).standard_normal(size)
+    lam = eigsh(gram, k=1, which="LA", tol=tol, v0=v0, ncv=ncv or min(size, 40),
+                maxiter=maxiter, return_eigenvectors=False)
+    return float(np.sqrt(max(lam[0], 0.0)))
+
+
+def block_diagonal_spectral_radius(blocks):
+    """Spectral radius of a block lower-triangular matrix from its diagonal blocks.
+
+    Parameters
+    ----------
+    blocks : ndarray, shape (n, q, q)
+
+    Returns
+    -------
+    float
+        ``max_i rho(blocks[i])`` (the eigenvalues of a block triangular
+        matrix are those of its diagonal blocks).
+    """
+    blocks = np.asarray(blocks, dtype=float)
+    return float(np.max(np.abs(np.linalg.eigvals(blocks)))) if blocks.size else 0.0
+
+
+# ---------------------------------------------------------------- trial models
+def input_stencil(n_nodes, h, order):
+    """Sparse maps from node samples to the per-step input polynomials.
+
+    The master sends, on step ``[t_i, t_{i+1}]``, the polynomial
+    ``a_i + b_i (t - t_i) + c_i (t - t_i)^2 / 2`` (see
+    :func:`ilc.master.input_polynomials`).
+
+    Parameters
+    ----------
+    n_nodes : int
+        ``N + 1``.
+    h : float
+    order : {0, 1, 2}
+
+    Returns
+    -------
+    Sa, Sb, Sc : scipy.sparse.csr_matrix, shape (N, N+1)
+        ``a = Sa u``, ``b = Sb u``, ``c = Sc u`` for steps ``0..N-1``.
+    """
+    import scipy.sparse as sp
+
+    n = int(n_nodes) - 1
+    if n < 1:
+        raise ValueError(f"need at least two nodes, got {n_nodes}")
+    Sa = sp.eye(n, n + 1, format="csr")
+    if order == 0:
+        z = sp.csr_matrix((n, n + 1))
+        return Sa, z, z
+    if order == 1:
+        Sb = (sp.eye(n, n + 1, k=1) - sp.eye(n, n + 1)) / h
+        return Sa, Sb.tocsr(), sp.csr_matrix((n, n + 1))
+    if order != 2:
+        raise ValueError(f"interpolation order must be 0, 1 or 2, got {order}")
+    if n < 2:
+        raise ValueError("quadratic interpolation needs at least 3 nodes")
+    Sb = sp.lil_matrix((n, n + 1))
+    Sc = sp.lil_matrix((n, n + 1))
+    for i in range(n - 1):
+        Sb[i, i:i + 3] = np.array([-3.0, 4.0, -1.0]) / (2.0 * h)
+        Sc[i, i:i + 3] = np.array([1.0, -2.0, 1.0]) / h**2
+    Sb[n - 1, n - 2:n + 1] = np.array([-1.0, 0.0, 1.0]) / (2.0 * h)
+    Sc[n - 1, n - 2:n + 1] = np.array([1.0, -2.0, 1.0]) / h**2
+    return Sa, Sb.tocsr(), Sc.tocsr()
+
+
+def polynomial_hold(A, B, h):
+    """Exact discretisation of ``x' = A x + B u`` with a quadratic input on a step.
+
+    Returns
+    -------
+    Phi : ndarray (n, n)
+    Gamma : ndarray (n, 3 m)
+        ``x(h) = Phi x(0) + Gamma [a; b; c]`` for ``u(s) = a + b s + c s^2/2``.
+    """
+    n, m = B.shape
+    M = np.zeros((n + 3 * m, n + 3 * m))
+    M[:n, :n] = A
+    M[:n, n:n + m] = B
+    M[n:n + m, n + m:n + 2 * m] = np.eye(m)
+    M[n + m:n + 2 * m, n + 2 * m:] = np.eye(m)
+    E = sla.expm(M * h)
+    return E[:n, :n], E[:n, n:]
+
+
+def _retime(m, tau):
+    """Coefficients on a sub-step starting at ``tau`` from those of the step."""
+    T = np.eye(3 * m)
+    I = np.eye(m)
+    T[:m, m:2 * m] = tau * I
+    T[:m, 2 * m:] = 0.5 * tau**2 * I
+    T[m:2 * m, 2 * m:] = tau * I
+    return T
+
+
+class TrialModel:
+    """Linear model of one trial as the master runs it.
+
+    Maps the feedforward node samples ``u_ff(t_0..t_N)`` (actuated channels)
+    to the outputs ``y(t_1..t_N)`` (the four states), for the upright
+    linearisation with the trial's current-cycle feedback and the master's
+    input interpolation.  Lifted vectors are time-major.
+
+    Parameters
+    ----------
+    sys : control.StateSpace
+        Continuous model with states ``[theta1, theta2, omega1, omega2]``
+        and the actuated torques as inputs (e.g.
+        :func:`ilc.linearize.upright_model`).
+    h : float
+        Communication step.
+    n_steps : int
+        ``N``.
+    feedback : ilc.laws.Gain, optional
+        Current-cycle feedback ``tau = u_ff + exp(n t) K (x_ref - x)``.
+    placement : {"fmu", "master"}
+        ``"fmu"``: continuous (ClosedLoop FMU); ``"master"``: sampled at the
+        nodes and held over each step.
+    interpolation : {0, 1, 2}
+        Order of the input polynomial (0 = zero-order hold).
+    actuation : sequence of int, optional
+        Torque channels that are the model's inputs (default ``[0, 1]`` for
+        two inputs, ``[1]`` for one).
+    substeps : int
+        Sub-steps per step for the continuous exponential gain, frozen at
+        each sub-step's end (exact in the stiff limit, where the fast
+        velocity loop is in quasi-steady state: about 1e-5 relative for
+        the paper's gains at h = 1 ms).
+
+    Attributes
+    ----------
+    G : LinearOperator
+        The lifted map, shape ``(4 N, m (N + 1))``.
+    time_invariant : bool
+    """
+
+    def __init__(self, sys, h, n_steps, feedback=None, placement="fmu", interpolation=0,
+                 actuation=None, substeps=2):
+        A = np.asarray(sys.A, dtype=float)
+        B = np.asarray(sys.B, dtype=float)
+        if A.shape != (4, 4):
+            raise ValueError(f"the trial model needs the 4-state pendulum model, got A {A.shape}")
+        m = B.shape[1]
+        if actuation is None:
+            actuation = [0, 1] if m == 2 else [1]
+        actuation = list(actuation)
+        if len(actuation) != m:
+            raise ValueError(f"actuation lists {len(actuation)} channels, the model has {m} inputs")
+        if placement not in ("fmu", "master"):
+            raise ValueError(f"placement must be 'fmu' or 'master', got {placement!r}")
+        if interpolation not in (0, 1, 2):
+            raise ValueError(f"interpolation must be 0, 1 or 2, got {interpolation!r}")
+        h = float(h)
+        n = int(n_steps)
+        if not (h > 0 and n >= 2):
+            raise ValueError(f"need h > 0 and at least 2 steps, got h={h}, N={n}")
+        self.h, self.n, self.m = h, n, m
+        self.t = np.arange(n + 1) * h
+        self.actuation = actuation
+        self.feedback, self.placement, self.interpolation = feedback, placement, interpolation
+        K = None
+        rate = 0.0
+        if feedback is not None:
+            Kfull = np.asarray(feedback.K, dtype=float)
+            others = [j for j in range(2) if j not in actuation]
+            if np.any(Kfull[others]):
+                raise ValueError("feedback gain acts on a torque channel that is not actuated")
+            K = Kfull[actuation]
+            rate = float(feedback.rate)
+        self.time_invariant = K is None or rate == 0.0
+        if K is None:
+            Phi, Gam = polynomial_hold(A, B, h)
+            steps = [(Phi, Gam)]
+        elif placement == "master":
+            Phi, Gam = polynomial_hold(A, B, h)
+            lam = np.exp(rate * self.t[:-1])
+            steps = [(Phi - l * Gam[:, :m] @ K, Gam) for l in
+                     (lam[:1] if self.time_invariant else lam)]
+        elif self.time_invariant:
+            steps = [polynomial_hold(A - B @ K, B, h)]
+        else:
+            steps = [self._ltv_step(A, B, K, rate, t0, h, substeps) for t0 in self.t[:-1]]
+        if interpolation == 0:
+            steps = [(P, G[:, :m]) for P, G in steps]
+        self._steps = steps
+        if self.time_invariant:
+            Phi, Gam = steps[0]
+            self.core = BlockToeplitz(markov_parameters((Phi, Gam, np.eye(4)), n))
+        else:
+            self.core = LTVSystem(np.array([s[0] for s in steps]),
+                                  np.array([s[1] for s in steps]), np.eye(4))
+        Sa, Sb, Sc = input_stencil(n + 1, h, interpolation)
+        self._S = [Sa] if interpolation == 0 else [Sa, Sb, Sc]
+        self.G = LinearOperator((4 * n, m * (n + 1)), matvec=self._gv, rmatvec=self._grv,
+                                matmat=self._gmm, rmatmat=self._grmm, dtype=np.float64)
+
+    @staticmethod
+    def _ltv_step(A, B, K, rate, t0, h, substeps):
+        m = B.shape[1]
+        dt = h / substeps
+        Phi = np.eye(4)
+        Gam = np.zeros((4, 3 * m))
+        for j in range(substeps):
+            lam = np.exp(rate * (t0 + (j + 1) * dt))
+            P, G = polynomial_hold(A - lam * B @ K, B, dt)
+            Phi = P @ Phi
+            Gam = P @ Gam + G @ _retime(m, j * dt)
+        return Phi, Gam
+
+    # U: (n+1)*m x r  ->  W: n*(k m) x r
+    def _stack(self, U):
+        r = U.shape[1]
+        U = np.asarray(U).reshape(self.n + 1, self.m * r)
+        parts = [(S @ U).reshape(self.n, self.m, r) for S in self._S]
+        return np.concatenate(parts, axis=1).reshape(-1, r)
+
+    def _unstack(self, W):
+        r = W.shape[1]
+        k = len(self._S)
+        W = np.asarray(W).reshape(self.n, k, self.m * r)
+        U = sum(S.T @ W[:, j] for j, S in enumerate(self._S))
+        return np.asarray(U).reshape(-1, r)
+
+    def _gmm(self, U):
+        return self.core.matmat(self._stack(np.asarray(U, dtype=float)))
+
+    def _grmm(self, Y):
+        return self._unstack(self.core.rmatmat(np.asarray(Y, dtype=float)))
+
+    def _gv(self, u):
+        return self._gmm(np.reshape(u, (-1, 1))).ravel()
+
+    def _grv(self, y):
+        return self._grmm(np.reshape(y, (-1, 1))).ravel()
+
+    def simulate(self, u_ff):
+        """Outputs ``y(t_1..t_N)`` (shape (N, 4)) for feedforward ``u_ff`` (N+1, m), x0 = 0."""
+        u = np.asarray(u_ff, dtype=float)
+        if u.shape != (self.n + 1, self.m):
+            raise ValueError(f"u_ff must have shape ({self.n + 1}, {self.m}), got {u.shape}")
+        return self.G.matvec(u.ravel()).reshape(self.n, 4)
+
+    def dense(self):
+        """Dense lifted matrix (small ``N`` only)."""
+        return np.asarray(self.G.matmat(np.eye(self.G.shape[1])))
+
+
+# ------------------------------------------------- exact finite-horizon norms
+class StateSpaceStack:
+    """A causal lifted operator given by a (time-varying) realisation.
+
+    ``x_{k+1} = A_k x_k + B_k w_k``, ``z_k = C_k x_k + D_k w_k``,
+    ``k = 0..N-1``, ``x_0 = 0``.  Each of ``A, B, C, D`` is one matrix
+    (time-invariant) or a stack of ``N``.
+    """
+
+    def __init__(self, A, B, C, D, n):
+        if n is None:
+            raise ValueError("the number of steps n is needed for time-invariant matrices")
+        self.n = int(n)
+        mats = []
+        for name, X in (("A", A), ("B", B), ("C", C), ("D", D)):
+            X = np.asarray(X, dtype=float)
+            if X.ndim == 2:
+                X = X[None]
+            elif X.ndim != 3 or X.shape[0] != self.n:
+                raise ValueError(f"{name} must be one matrix or a stack of {self.n}")
+            mats.append(X)
+        self.A, self.B, self.C, self.D = mats
+
+    def at(self, k):
+        return tuple(X[k if X.shape[0] > 1 else 0] for X in (self.A, self.B, self.C, self.D))
+
+    @classmethod
+    def shift(cls, sysd, n):
+        """The shift-convention lifted ``P`` of a discrete model."""
+        A, B, Cs, Ds = shift_realization(sysd)
+        return cls(A, B, Cs, Ds, n)
+
+    @classmethod
+    def previous_cycle(cls, sysd, gains, n=None):
+        """``I - P L`` for block-diagonal ``L`` (gains: (n, m, p), or (m, p) and ``n``)."""
+        A, B, Cs, Ds = shift_realization(sysd)
+        L = np.asarray(gains, dtype=float)
+        p = Cs.shape[0]
+        BL = np.einsum("xm,...mp->...xp", B, L)
+        DL = np.eye(p) - np.einsum("pm,...mq->...pq", Ds, L)
+        n = L.shape[0] if L.ndim == 3 else n
+        return cls(A, BL, -Cs, DL, n)
+
+    @classmethod
+    def current_cycle(cls, sysd, gains, n=None):
+        """``(I + P L)^-1`` for block-diagonal ``L`` (gains as :meth:`previous_cycle`)."""
+        A, B, Cs, Ds = shift_realization(sysd)
+        L = np.asarray(gains, dtype=float)
+        p = Cs.shape[0]
+        M = np.linalg.inv(np.eye(p) + np.einsum("pm,...mq->...pq", Ds, L))
+        BLM = np.einsum("xm,...mp,...pq->...xq", B, L, M)
+        n = L.shape[0] if L.ndim == 3 else n
+        return cls(A - np.einsum("...xq,qy->...xy", BLM, Cs), BLM,
+                   -np.einsum("...pq,qy->...py", M, Cs), M, n)
+
+    def bounded(self, gamma):
+        """Whether ``||T|| < gamma`` (finite-horizon bounded-real Riccati test)."""
+        return bool(self.bounded_many([gamma])[0])
+
+    def bounded_many(self, gammas):
+        """:meth:`bounded` for several ``gamma`` at once (one backward sweep).
+
+        The cost-to-go ``X_k`` of ``max sum |z|^2 - gamma^2 |w|^2`` obeys
+        ``X_k = A'X A + C'C + S R^-1 S'`` with ``R = gamma^2 I - D'D - B'X B``
+        and ``S = A'X B + C'D`` (``X = X_{k+1}``, ``X_N = 0``); the norm is
+        below ``gamma`` iff every ``R_k`` is positive definite.
+        """
+        g2 = np.asarray(gammas, dtype=float) ** 2
+        ng = g2.size
+        nx = self.A.shape[1]
+        X = np.zeros((ng, nx, nx))
+        ok = np.ones(ng, dtype=bool)
+        lti = all(M.shape[0] == 1 for M in (self.A, self.B, self.C, self.D))
+        with np.errstate(all="ignore"):
+            for k in range(self.n - 1, -1, -1):
+                if k == self.n - 1 or not lti:
+                    A, B, C, D = self.at(k)
+                    m = B.shape[1]
+                    base = g2[:, None, None] * np.eye(m) - D.T @ D
+                    CtC, CtD, At = C.T @ C, C.T @ D, A.T
+                XB = X @ B
+                R = base - B.T @ XB
+                S = At @ XB + CtD
+                if m == 1:
+                    r = R[:, 0, 0]
+                    ok &= r > 0
+                    Ri = (1.0 / np.where(ok, r, 1.0))[:, None, None]
+                elif m == 2:
+                    a, b, d = R[:, 0, 0], R[:, 0, 1], R[:, 1, 1]
+                    det = a * d - b * b
+                    ok &= (a > 0) & (det > 0)
+                    det = np.where(ok, det, 1.0)
+                    Ri = np.empty_like(R)
+                    Ri[:, 0, 0], Ri[:, 1, 1] = d / det, a / det
+                    Ri[:, 0, 1] = Ri[:, 1, 0] = -b / det
+                else:
+                    ok &= np.all(np.linalg.eigvalsh(R) > 0, axis=1)
+                    R[~ok] = np.eye(m)
+                    Ri = np.linalg.inv(R)
+                if not ok.any():
+                    return ok
+                X = At @ X @ A + CtC + S @ Ri @ np.swapaxes(S, 1, 2)
+        return ok
+
+    def operator(self):
+        """The operator as a :class:`LTVSystem`-like LinearOperator (matvec by recursion)."""
+        return _StackOperator(self)
+
+
+class _StackOperator(LinearOperator):
+    def __init__(self, stack):
+        self.s = stack
+        p, m = stack.D.shape[1:]
+        super().__init__(dtype=np.float64, shape=(stack.n * p, stack.n * m))
+
+    def _matmat(self, W):
+        s = self.s
+        r = W.shape[1]
+        p, m = s.D.shape[1:]
+        W = np.asarray(W).reshape(s.n, m, r)
+        Z = np.empty((s.n, p, r))
+        x = np.zeros((s.A.shape[1], r))
+        for k in range(s.n):
+            A, B, C, D = s.at(k)
+            Z[k] = C @ x + D @ W[k]
+            x = A @ x + B @ W[k]
+        return Z.reshape(-1, r)
+
+    def _rmatmat(self, Z):
+        s = self.s
+        r = Z.shape[1]
+        p, m = s.D.shape[1:]
+        Z = np.asarray(Z).reshape(s.n, p, r)
+        W = np.empty((s.n, m, r))
+        lam = np.zeros((s.A.shape[1], r))
+        for k in range(s.n - 1, -1, -1):
+            A, B, C, D = s.at(k)
+            W[k] = B.T @ lam + D.T @ Z[k]
+            lam = A.T @ lam + C.T @ Z[k]
+        return W.reshape(-1, r)
+
+    def _matvec(self, x):
+        return self._matmat(np.reshape(x, (-1, 1))).ravel()
+
+    def _rmatvec(self, x):
+        return self._rmatmat(np.reshape(x, (-1, 1))).ravel()
+
+    def _adjoint(self):
+        return _Adjoint(self)
+
+
+def lanczos_norm(op, steps=30, seed=0):
+    """Lower bound on ``||op||`` from ``steps`` Lanczos steps on ``op^T op``."""
+    op = aslinearoperator(op)
+    size = op.shape[1]
+    q = np.random.default_rng(seed).standard_normal(size)
+    q /= np.linalg.norm(q)
+    Q = [q]
+    alpha, beta = [], []
+    theta = 0.0
+    for k in range(min(steps, size)):
+        w = op.rmatvec(op.matvec(Q[-1]))
+        a = float(Q[-1] @ w)
+        alpha.append(a)
+        Qm = np.array(Q)
+        w = w - Qm.T @ (Qm @ w)
+        w = w - Qm.T @ (Qm @ w)
+        b = float(np.linalg.norm(w))
+        T = np.diag(alpha) + np.diag(beta, 1) + np.diag(beta, -1)
+        theta = float(np.linalg.eigvalsh(T)[-1])
+        if b <= 1e-14 * max(theta, 1e-300):
+            break
+        beta.append(b)
+        Q.append(w / b)
+    return float(np.sqrt(max(theta, 0.0)))
+
+
+def stack_norm(stack, op=None, rtol=1e-8, lanczos_steps=30):
+    """Exact 2-norm of a causal lifted operator (:class:`StateSpaceStack`).
+
+    A Lanczos lower bound brackets the norm; the finite-horizon
+    bounded-real Riccati test (:meth:`StateSpaceStack.bounded`) bisects it
+    to ``rtol``.  O(N n^3) per test, no N x N matrix: this is what handles
+    the clustered top of a Toeplitz spectrum, where plain Lanczos needs
+    about N iterations.
+
+    Parameters
+    ----------
+    stack : StateSpaceStack
+    op : LinearOperator, optional
+        A fast operator for the same map (for the Lanczos bracket); the
+        recursion :meth:`StateSpaceStack.operator` otherwise.
+    rtol : float
+        Relative width of the final bracket; the upper end is returned.
+
+    Returns
+    -------
+    float
+    """
+    op = stack.operator() if op is None else op
+    lo = lanczos_norm(op, lanczos_steps)
+    d = max(float(np.linalg.norm(D, 2)) for D in stack.D)
+    lo = max(lo, d, 1e-300) * (1.0 - 1e-12)   # a lower bound up to round-off
+    hi = lo * 1.002
+    while hi - lo > rtol * hi:
+        grid = np.geomspace(lo, hi, 65)[1:]
+        ok = stack.bounded_many(grid)
+        if not ok.any():
+            lo, hi = hi, hi * 4.0
+            continue
+        i = int(np.argmax(ok))
+        hi = float(grid[i])
+        lo = float(grid[i - 1]) if i > 0 else lo
+    return hi
