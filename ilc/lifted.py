@@ -31,7 +31,7 @@ __all__ = ["c2d", "shift_realization", "markov_parameters", "lifted_matrix",
            "BlockToeplitz", "BlockDiagonal", "FeedbackInverse", "LTVSystem",
            "identity", "norm2", "dense", "block_diagonal_spectral_radius",
            "input_stencil", "polynomial_hold", "TrialModel", "StateSpaceStack",
-           "lanczos_norm", "stack_norm"]
+           "lanczos_norm", "stack_norm", "expm_stack"]
 
 
 def c2d(sys, h, method="zoh"):
@@ -537,18 +537,54 @@ def input_stencil(n_nodes, h, order):
         raise ValueError(f"interpolation order must be 0, 1 or 2, got {order}")
     if n < 2:
         raise ValueError("quadratic interpolation needs at least 3 nodes")
-    Sb = sp.lil_matrix((n, n + 1))
-    Sc = sp.lil_matrix((n, n + 1))
-    for i in range(n - 1):
-        Sb[i, i:i + 3] = np.array([-3.0, 4.0, -1.0]) / (2.0 * h)
-        Sc[i, i:i + 3] = np.array([1.0, -2.0, 1.0]) / h**2
-    Sb[n - 1, n - 2:n + 1] = np.array([-1.0, 0.0, 1.0]) / (2.0 * h)
-    Sc[n - 1, n - 2:n + 1] = np.array([1.0, -2.0, 1.0]) / h**2
+    rows = np.repeat(np.arange(n), 3)
+    start = np.minimum(np.arange(n), n - 2)          # the last step uses t_{N-2..N}
+    cols = (start[:, None] + np.arange(3)[None, :]).ravel()
+    wb = np.tile(np.array([-3.0, 4.0, -1.0]) / (2.0 * h), (n, 1))
+    wb[-1] = np.array([-1.0, 0.0, 1.0]) / (2.0 * h)
+    wc = np.tile(np.array([1.0, -2.0, 1.0]) / h**2, (n, 1))
+    Sb = sp.csr_matrix((wb.ravel(), (rows, cols)), shape=(n, n + 1))
+    Sc = sp.csr_matrix((wc.ravel(), (rows, cols)), shape=(n, n + 1))
     return Sa, Sb.tocsr(), Sc.tocsr()
+
+
+_PADE13 = (64764752532480000., 32382376266240000., 7771770303897600., 1187353796428800.,
+           129060195264000., 10559470521600., 670442572800., 33522128640., 1323241920.,
+           40840800., 960960., 16380., 182., 1.)
+
+
+def expm_stack(M):
+    """Matrix exponentials of a stack of small matrices (Pade 13, scaling and squaring).
+
+    One common scaling for the whole stack and numpy's stacked products:
+    much faster than a loop of :func:`scipy.linalg.expm` calls for
+    thousands of 10 x 10 matrices.
+    """
+    M = np.asarray(M, dtype=float)
+    if M.ndim == 2:
+        return sla.expm(M)
+    nrm = float(np.max(np.sum(np.abs(M), axis=-2))) if M.size else 0.0
+    s = max(0, int(np.ceil(np.log2(nrm / 5.371920351148152)))) if nrm > 0 else 0
+    X = M / 2.0 ** s
+    eye = np.eye(M.shape[-1])
+    b = _PADE13
+    X2 = X @ X
+    X4 = X2 @ X2
+    X6 = X4 @ X2
+    U = X @ (X6 @ (b[13] * X6 + b[11] * X4 + b[9] * X2) + b[7] * X6 + b[5] * X4
+             + b[3] * X2 + b[1] * eye)
+    V = X6 @ (b[12] * X6 + b[10] * X4 + b[8] * X2) + b[6] * X6 + b[4] * X4 + b[2] * X2 \
+        + b[0] * eye
+    E = np.linalg.solve(V - U, V + U)
+    for _ in range(s):
+        E = E @ E
+    return E
 
 
 def polynomial_hold(A, B, h):
     """Exact discretisation of ``x' = A x + B u`` with a quadratic input on a step.
+
+    ``A`` may be a stack (k, n, n) (then ``Phi``, ``Gamma`` are stacks).
 
     Returns
     -------
@@ -556,14 +592,15 @@ def polynomial_hold(A, B, h):
     Gamma : ndarray (n, 3 m)
         ``x(h) = Phi x(0) + Gamma [a; b; c]`` for ``u(s) = a + b s + c s^2/2``.
     """
+    A = np.asarray(A, dtype=float)
     n, m = B.shape
-    M = np.zeros((n + 3 * m, n + 3 * m))
-    M[:n, :n] = A
-    M[:n, n:n + m] = B
-    M[n:n + m, n + m:n + 2 * m] = np.eye(m)
-    M[n + m:n + 2 * m, n + 2 * m:] = np.eye(m)
-    E = sla.expm(M * h)
-    return E[:n, :n], E[:n, n:]
+    M = np.zeros(A.shape[:-2] + (n + 3 * m, n + 3 * m))
+    M[..., :n, :n] = A
+    M[..., :n, n:n + m] = B
+    M[..., n:n + m, n + m:n + 2 * m] = np.eye(m)
+    M[..., n + m:n + 2 * m, n + 2 * m:] = np.eye(m)
+    E = expm_stack(M * h)
+    return E[..., :n, :n], E[..., :n, n:]
 
 
 def _retime(m, tau):
@@ -638,6 +675,7 @@ class TrialModel:
         if not (h > 0 and n >= 2):
             raise ValueError(f"need h > 0 and at least 2 steps, got h={h}, N={n}")
         self.h, self.n, self.m = h, n, m
+        self.sys, self.substeps = sys, int(substeps)
         self.t = np.arange(n + 1) * h
         self.actuation = actuation
         self.feedback, self.placement, self.interpolation = feedback, placement, interpolation
@@ -662,7 +700,7 @@ class TrialModel:
         elif self.time_invariant:
             steps = [polynomial_hold(A - B @ K, B, h)]
         else:
-            steps = [self._ltv_step(A, B, K, rate, t0, h, substeps) for t0 in self.t[:-1]]
+            steps = self._ltv_steps(A, B, K, rate, self.t[:-1], h, substeps)
         if interpolation == 0:
             steps = [(P, G[:, :m]) for P, G in steps]
         self._steps = steps
@@ -678,17 +716,17 @@ class TrialModel:
                                 matmat=self._gmm, rmatmat=self._grmm, dtype=np.float64)
 
     @staticmethod
-    def _ltv_step(A, B, K, rate, t0, h, substeps):
+    def _ltv_steps(A, B, K, rate, t0, h, substeps):
         m = B.shape[1]
         dt = h / substeps
-        Phi = np.eye(4)
-        Gam = np.zeros((4, 3 * m))
+        Phi = np.broadcast_to(np.eye(4), (t0.size, 4, 4))
+        Gam = np.zeros((t0.size, 4, 3 * m))
         for j in range(substeps):
             lam = np.exp(rate * (t0 + (j + 1) * dt))
-            P, G = polynomial_hold(A - lam * B @ K, B, dt)
+            P, G = polynomial_hold(A[None] - lam[:, None, None] * (B @ K)[None], B, dt)
             Phi = P @ Phi
             Gam = P @ Gam + G @ _retime(m, j * dt)
-        return Phi, Gam
+        return list(zip(Phi, Gam))
 
     # U: (n+1)*m x r  ->  W: n*(k m) x r
     def _stack(self, U):

@@ -1,0 +1,284 @@
+"""Norm-optimal ILC on the lifted trial model.
+
+Each trial the feedforward moves by the minimiser of
+``||e_{k+1}||_Q^2 + ||u_{k+1} - u_k||_R^2`` for the linear trial model
+``e_{k+1} = e_k - G (u_{k+1} - u_k)``::
+
+    u_{k+1} = u_k + (G^T Q G + R)^-1 G^T Q e_k
+
+(``G`` = :attr:`ilc.lifted.TrialModel.G`, ``P`` in the literature).  On the
+model the error norm ``||e||_Q`` never grows and the input converges with
+rate ``rho((G^T Q G + R)^-1 R) < 1`` (:meth:`NormOptimal.predicted_rate`).
+
+The solve never forms ``G``: with a zero-order-hold model it is a
+finite-horizon LQ tracking problem solved by a Riccati recursion, O(N)
+per trial; with interpolated inputs, preconditioned conjugate gradients
+on the normal equations with the zero-order-hold Riccati solve as the
+preconditioner.  Optional torque limits turn the step into a
+bound-constrained least-squares problem (:func:`scipy.optimize.lsq_linear`).
+"""
+
+import numpy as np
+from scipy.sparse.linalg import LinearOperator, cg
+
+from .laws import N_INPUTS, LearningLaw
+from .lifted import TrialModel, identity, lanczos_norm
+
+__all__ = ["NormOptimal", "RiccatiSolver"]
+
+
+class RiccatiSolver:
+    """Solves ``(G^T Q G + R) v = G^T Q e + z`` for a zero-order-hold model.
+
+    Parameters
+    ----------
+    model : TrialModel
+        With ``interpolation == 0``.
+    q : ndarray, shape (4,)
+        Output weights (``Q = diag(q)`` at every node ``t_1..t_N``).
+    r : ndarray, shape (m,)
+        Input weights (``R = diag(r)`` at every node ``t_0..t_N``).
+    """
+
+    def __init__(self, model, q, r):
+        if model.interpolation != 0:
+            raise ValueError("the Riccati solver needs a zero-order-hold model (interpolation 0)")
+        self.model = model
+        n, m = model.n, model.m
+        Q = np.diag(q)
+        R = np.diag(r)
+        self.q, self.r = np.asarray(q, float), np.asarray(r, float)
+        lti = len(model._steps) == 1
+        self._lti = lti
+        S = Q.copy()
+        K = np.empty((n, m, 4))
+        Hinv = np.empty((n, m, m))
+        for i in range(n - 1, -1, -1):
+            Phi, Gam = model._steps[0 if lti else i]
+            SG = S @ Gam
+            H = R + Gam.T @ SG
+            Hi = np.linalg.inv(H)
+            Ki = Hi @ (SG.T @ Phi)
+            K[i], Hinv[i] = Ki, Hi
+            S = Phi.T @ S @ Phi - Phi.T @ SG @ Ki
+            if i >= 1:
+                S = S + Q
+            S = 0.5 * (S + S.T)
+        self._K, self._Hinv = K, Hinv
+
+    def solve(self, e=None, z=None):
+        """``v`` (shape (N+1, m)) for errors ``e`` (N, 4) at ``t_1..t_N`` and input term ``z``.
+
+        Either may be None (zero); ``z`` has shape (N+1, m).
+        """
+        model = self.model
+        n, m = model.n, model.m
+        Qr = np.zeros((n, 4)) if e is None else np.asarray(e, float) * self.q
+        z = np.zeros((n + 1, m)) if z is None else np.asarray(z, float)
+        s = Qr[n - 1].copy()
+        kff = np.empty((n, m))
+        for i in range(n - 1, -1, -1):
+            Phi, Gam = model._steps[0 if self._lti else i]
+            g = Gam.T @ s + z[i]
+            kff[i] = self._Hinv[i] @ g
+            s = Phi.T @ s - self._K[i].T @ g
+            if i >= 1:
+                s = s + Qr[i - 1]
+        v = np.zeros((n + 1, m))
+        x = np.zeros(4)
+        for i in range(n):
+            Phi, Gam = model._steps[0 if self._lti else i]
+            v[i] = kff[i] - self._K[i] @ x
+            x = Phi @ x + Gam @ v[i]
+        v[n] = z[n] / self.r   # u(t_N) does not act on the outputs
+        return v
+
+
+class NormOptimal(LearningLaw):
+    """Norm-optimal ILC, ``u_{k+1} = u_k + (G^T Q G + R)^-1 G^T Q e_k``.
+
+    Parameters
+    ----------
+    model : ilc.lifted.TrialModel
+        Linear model of the trial exactly as the master runs it: its
+        ``feedback`` is applied during the trials (a stabiliser; it is not
+        learnt) and must be what the runner applies.
+    q : float or sequence of 4 floats
+        Weights of the errors ``[e1, e2, e3, e4]``.
+    r : float or sequence of m floats
+        Weights of the input change (actuated channels).
+    torque_limits : float or sequence of m floats, optional
+        ``|u_ff| <= limit`` on the feedforward (actuated channels).
+    cg_tol : float
+        Relative tolerance of the conjugate-gradient solve (interpolated models).
+
+    Attributes
+    ----------
+    feedback : ilc.laws.Gain or None
+        The model's feedback (what the runner applies).
+    """
+
+    name = "norm-optimal"
+    learns_feedback = False
+
+    def __init__(self, model, q=1.0, r=1e-8, torque_limits=None, cg_tol=1e-10):
+        if not isinstance(model, TrialModel):
+            raise ValueError(f"model must be a TrialModel, got {type(model).__name__}")
+        self.model = model
+        self.feedback = model.feedback
+        m = model.m
+        self.q = self._weights("q", q, 4)
+        self.r = self._weights("r", r, m, positive=True)
+        self.torque_limits = (None if torque_limits is None
+                              else self._weights("torque_limits", torque_limits, m, positive=True))
+        self.cg_tol = float(cg_tol)
+        if model.interpolation == 0:
+            self._zoh = RiccatiSolver(model, self.q, self.r)
+        else:
+            self._zoh = RiccatiSolver(_zoh_twin(model), self.q, self.r)
+        self.cg_iterations = []
+
+    @staticmethod
+    def _weights(name, value, size, positive=False):
+        arr = np.asarray(value, dtype=float)
+        if arr.ndim == 0:
+            arr = np.full(size, float(arr))
+        if arr.shape != (size,):
+            raise ValueError(f"{name} must be a number or {size} numbers, got shape {arr.shape}")
+        if not np.all(np.isfinite(arr)) or np.any(arr < 0) or (positive and np.any(arr <= 0)):
+            raise ValueError(f"{name} must be finite and {'positive' if positive else 'non-negative'}, "
+                             f"got {arr.tolist()}")
+        return arr
+
+    def describe(self):
+        lim = "" if self.torque_limits is None else f", |u| <= {self.torque_limits.tolist()}"
+        return f"norm-optimal (q={self.q.tolist()}, r={self.r.tolist()}{lim})"
+
+    # -------------------------------------------------------------- solves
+    def _normal(self):
+        G, q, r = self.model.G, self.q, self.r
+        m, n = self.model.m, self.model.n
+        qv = np.tile(q, n)
+        rv = np.tile(r, n + 1)
+
+        def mv(v):
+            return G.rmatvec(qv * G.matvec(v)) + rv * v
+
+        return LinearOperator((m * (n + 1),) * 2, matvec=mv, dtype=np.float64)
+
+    def step(self, e):
+        """Unconstrained step ``(G^T Q G + R)^-1 G^T Q e`` for errors ``e`` (N, 4) at t_1..t_N."""
+        if self.model.interpolation == 0:
+            return self._zoh.solve(e)
+        m, n = self.model.m, self.model.n
+        rhs = self.model.G.rmatvec((np.asarray(e, float) * self.q).ravel())
+        M = LinearOperator((m * (n + 1),) * 2, dtype=np.float64,
+                           matvec=lambda v: self._zoh.solve(None, v.reshape(n + 1, m)).ravel())
+        x0 = M.matvec(rhs)
+        count = [0]
+
+        def cb(_):
+            count[0] += 1
+
+        sol, info = cg(self._normal(), rhs, x0=x0, M=M, rtol=self.cg_tol, maxiter=200,
+                       callback=cb)
+        self.cg_iterations.append(count[0])
+        if info != 0:
+            raise RuntimeError(f"norm-optimal CG did not converge ({info})")
+        return sol.reshape(n + 1, m)
+
+    def _constrained(self, u, e):
+        from scipy.optimize import lsq_linear
+
+        m, n = self.model.m, self.model.n
+        G = self.model.G
+        sq, sr = np.sqrt(np.tile(self.q, n)), np.sqrt(np.tile(self.r, n + 1))
+        A = LinearOperator((4 * n + m * (n + 1), m * (n + 1)), dtype=np.float64,
+                           matvec=lambda v: np.concatenate([sq * G.matvec(v), sr * v]),
+                           rmatvec=lambda w: G.rmatvec(sq * w[:4 * n]) + sr * w[4 * n:])
+        b = np.concatenate([sq * np.asarray(e, float).ravel(), np.zeros(m * (n + 1))])
+        lim = np.tile(self.torque_limits, n + 1)
+        lo, hi = -lim - u.ravel(), lim - u.ravel()
+        res = lsq_linear(A, b, bounds=(lo, hi), method="trf", lsq_solver="lsmr",
+                         lsmr_tol=1e-12, max_iter=200)
+        return res.x.reshape(n + 1, m)
+
+    def update(self, record):
+        act = self.model.actuation
+        u = np.asarray(record.u_ff, float)[:, act]
+        e = record.error[1:]
+        if e.shape != (self.model.n, 4):
+            raise ValueError(f"record has {record.n_steps} steps, the model {self.model.n}")
+        du = self.step(e)
+        if self.torque_limits is not None and np.any(np.abs(u + du) > self.torque_limits):
+            du = self._constrained(np.clip(u, -self.torque_limits, self.torque_limits), e)
+            u = np.clip(u, -self.torque_limits, self.torque_limits)
+        out = np.zeros((u.shape[0], N_INPUTS))
+        out[:, act] = u + du
+        return self._finish(record, out)
+
+    # ------------------------------------------------------------ analysis
+    def learning_operator(self):
+        """``L = (G^T Q G + R)^-1 G^T Q`` as an operator e(t_1..t_N) -> du(t_0..t_N)."""
+        m, n = self.model.m, self.model.n
+        G = self.model.G
+        qv = np.tile(self.q, n)
+
+        def mv(e):
+            return self.step(np.reshape(e, (n, 4))).ravel()
+
+        def rmv(v):
+            # L^T = Q G (G^T Q G + R)^-1 (the inverse is symmetric)
+            w = self._solve_sym(np.reshape(v, (n + 1, m)))
+            return qv * G.matvec(w.ravel())
+
+        return LinearOperator((m * (n + 1), 4 * n), matvec=mv, rmatvec=rmv, dtype=np.float64)
+
+    def _solve_sym(self, z):
+        if self.model.interpolation == 0:
+            return self._zoh.solve(None, z)
+        m, n = self.model.m, self.model.n
+        M = LinearOperator((m * (n + 1),) * 2, dtype=np.float64,
+                           matvec=lambda v: self._zoh.solve(None, v.reshape(n + 1, m)).ravel())
+        sol, info = cg(self._normal(), np.ravel(z), x0=M.matvec(np.ravel(z)), M=M,
+                       rtol=self.cg_tol, maxiter=200)
+        return sol.reshape(n + 1, m)
+
+    def input_map(self):
+        """``(G^T Q G + R)^-1 R`` (u_{k+1} - u* = this (u_k - u*)) as an operator."""
+        m, n = self.model.m, self.model.n
+        rv = np.tile(self.r, n + 1)
+
+        def mv(v):
+            return self._solve_sym(np.reshape(rv * v, (n + 1, m))).ravel()
+
+        return LinearOperator((m * (n + 1),) * 2, matvec=mv, dtype=np.float64)
+
+    def predicted_rate(self, steps=60):
+        """Input convergence rate ``rho((G^T Q G + R)^-1 R)`` on the model.
+
+        Computed as the largest eigenvalue of the symmetric
+        ``R^1/2 (G^T Q G + R)^-1 R^1/2`` by Lanczos (a lower estimate
+        converging from below; ``steps`` iterations).  With a zero-order
+        hold the last node's input, which never acts, is left out (its
+        eigenvalue is 1).
+        """
+        m, n = self.model.m, self.model.n
+        sr = np.sqrt(np.tile(self.r, n + 1))
+        # with a zero-order hold u(t_N) never acts: leave that coordinate out
+        keep = np.ones(m * (n + 1))
+        if self.model.interpolation == 0:
+            keep[-m:] = 0.0
+
+        def mv(v):
+            return keep * sr * self._solve_sym(np.reshape(sr * keep * v, (n + 1, m))).ravel()
+
+        op = LinearOperator((m * (n + 1),) * 2, matvec=mv, rmatvec=mv, dtype=np.float64)
+        # ||op|| = lambda_max for a symmetric positive definite op; lanczos_norm works on op^T op
+        return lanczos_norm(op, steps)
+
+
+def _zoh_twin(model):
+    """The same trial model with a zero-order hold (the preconditioner)."""
+    return TrialModel(model.sys, model.h, model.n, model.feedback, model.placement, 0,
+                      model.actuation, model.substeps)
