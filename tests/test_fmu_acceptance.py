@@ -1,0 +1,86 @@
+"""Acceptance of the FMUs as FMI 2.0 artefacts, independent of our own build.
+
+* fmpy's validator reports nothing for either FMU;
+* the FMU's ``sources/`` alone, compiled by fmpy's own CMake project (the way an
+  importer on another platform would build it), yields a binary that simulates
+  identically to the shipped one.
+"""
+
+import shutil
+import sys
+import zipfile
+from pathlib import Path
+
+import numpy as np
+import pytest
+from fmpy import extract, read_model_description
+from fmpy.build import build_platform_binary
+from fmpy.util import create_zip_archive
+from fmpy.validation import validate_fmu
+
+sys.path.insert(0, str(Path(__file__).resolve().parent.parent / "ci" / "importers"))
+import runners  # noqa: E402
+
+from ilc.fmus import CLOSED_LOOP, PLANT, fmu_path  # noqa: E402
+
+MODELS = [PLANT, CLOSED_LOOP]
+
+
+@pytest.mark.parametrize("model", MODELS)
+def test_fmpy_validation_reports_nothing(model):
+    problems = validate_fmu(str(fmu_path(model)))
+    assert problems == [], "\n".join(problems)
+
+
+@pytest.mark.parametrize("model", MODELS)
+def test_both_interfaces_and_sources_declared(model):
+    md = read_model_description(str(fmu_path(model)))
+    assert md.fmiVersion == "2.0"
+    assert md.coSimulation is not None and md.modelExchange is not None
+    assert md.coSimulation.modelIdentifier == md.modelExchange.modelIdentifier == model
+    with zipfile.ZipFile(fmu_path(model)) as z:
+        names = set(z.namelist())
+    sources = [f for b in md.buildConfigurations for fs in b.sourceFileSets for f in fs.sourceFiles]
+    assert sources
+    for src in sources:
+        assert f"sources/{src}" in names, src
+
+
+@pytest.fixture(scope="module")
+def source_built(tmp_path_factory):
+    """model -> FMU rebuilt by fmpy from a copy whose binaries/ was deleted."""
+    built = {}
+
+    def get(model):
+        if model not in built:
+            work = tmp_path_factory.mktemp(f"srconly_{model}")
+            unzipdir = work / "fmu"
+            extract(str(fmu_path(model)), unzipdir=str(unzipdir))
+            shutil.rmtree(unzipdir / "binaries")
+            assert validate_fmu(str(unzipdir)) == []  # source-only FMU is valid as such
+            (work / "cmake").mkdir()
+            build_platform_binary(unzipdir.resolve(), build_dir=work / "cmake")
+            target = work / f"{model}.fmu"
+            create_zip_archive(str(target), str(unzipdir))
+            built[model] = target
+        return built[model]
+
+    return get
+
+
+@pytest.mark.parametrize("model", MODELS)
+def test_source_only_fmu_compiles_and_simulates_identically(model, source_built):
+    rebuilt = source_built(model)
+    with zipfile.ZipFile(rebuilt) as z:
+        binaries = [n for n in z.namelist() if n.startswith("binaries/") and n.endswith(".so")]
+    assert binaries == [f"binaries/linux64/{model}.so"]
+    assert validate_fmu(str(rebuilt)) == []
+
+    sc = runners.SCENARIOS[model]
+    args = (sc["step"], sc["n_steps"], sc["outputs"], sc["values"])
+    shipped = runners.run_fmpy(fmu_path(model), *args)
+    compiled = runners.run_fmpy(rebuilt, *args)
+    deviation = runners.max_deviation(compiled, shipped)
+    print(f"{model}: source-built vs shipped binary, bitwise equal: "
+          f"{np.array_equal(compiled, shipped)}, max relative deviation {deviation:.3g}")
+    assert deviation <= 1e-14
