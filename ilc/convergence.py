@@ -272,7 +272,7 @@ def digital_gain_limit(sys, gain, h, horizon=0.0, actuation=None, margin=1e-9,
     K, rate = _act_gain(gain, actuation)
     K = K * max(1.0, float(np.exp(rate * horizon)))
     if scales is None:
-        scales = np.logspace(-6, 0, 241)
+        scales = np.logspace(-6, 3, 361)
     Ad, Bd = _zoh(A, B, float(h))
     rd = np.array([_rho(Ad - s * Bd @ K) for s in scales])
     rc = np.array([float(np.max(np.abs(np.exp(np.linalg.eigvals(A - s * B @ K) * h))))
@@ -548,17 +548,28 @@ def iteration_operator(model, law, channels=(0, 1, 2, 3)):
     return T, "input"
 
 
-def operator_spectral_radius(op, tol=1e-8, maxiter=None):
+def operator_spectral_radius(op, tol=1e-8, maxiter=None, block=None):
     """Largest eigenvalue modulus of a (non-symmetric) operator.
 
-    Dense eigenvalues up to 600 columns, ARPACK (``eigs``) above.
+    Dense eigenvalues up to 600 columns, ARPACK (``eigs``) above.  With
+    ``block`` given, a (numerically) block lower-triangular matrix uses the
+    eigenvalues of its diagonal blocks: a lifted map with a defective
+    eigenvalue (a unit lower-triangular one, say) scatters its computed
+    eigenvalues by about ``eps^(1/N)``.
     """
     from scipy.sparse.linalg import ArpackNoConvergence, eigs
 
+    if not isinstance(op, np.ndarray) and op.shape[0] <= 600:
+        op = lf.dense(op)
     if isinstance(op, np.ndarray):
+        if block and op.shape[0] % block == 0:
+            nb = op.shape[0] // block
+            mask = np.kron(np.tril(np.ones((nb, nb))), np.ones((block, block))).astype(bool)
+            if np.all(np.abs(op[~mask]) <= 1e-13 * np.abs(op).max()):
+                blocks = np.array([op[i * block:(i + 1) * block, i * block:(i + 1) * block]
+                                   for i in range(nb)])
+                return lf.block_diagonal_spectral_radius(blocks)
         return _rho(op)
-    if op.shape[0] <= 600:
-        return _rho(lf.dense(op))
     v0 = np.random.default_rng(1).standard_normal(op.shape[0])
     try:
         vals = eigs(op, k=1, which="LM", tol=tol, v0=v0, maxiter=maxiter,

@@ -1,0 +1,133 @@
+"""Structured lifted operators against dense matrices on small sizes."""
+
+import numpy as np
+import pytest
+import scipy.linalg as sla
+from scipy.integrate import solve_ivp
+
+import control
+
+from ilc import lifted as lf
+from ilc.laws import PD
+from ilc.linearize import upright_model
+from ilc.master import input_polynomials
+
+TABLE1 = dict(m1=3.3081, m2=0.33081, l1=0.06, l2=0.044, i1=0.03146, i2=0.00041, g=9.81)
+RNG = np.random.default_rng(7)
+
+
+@pytest.fixture(scope="module")
+def vel_d():
+    return lf.c2d(upright_model(TABLE1, outputs="velocities"), 1e-3)
+
+
+def test_markov_and_dense_by_hand():
+    # scalar x+ = a x + b u, y = c x: P[i, j] = c a^(i-j) b
+    a, b, c = 0.5, 2.0, 3.0
+    P = lf.lifted_matrix(([[a]], [[b]], [[c]]), 4)
+    expected = np.array([[6, 0, 0, 0], [3, 6, 0, 0], [1.5, 3, 6, 0], [0.75, 1.5, 3, 6]])
+    assert np.allclose(P, expected)
+
+
+def test_block_toeplitz_matches_dense(vel_d):
+    n = 60
+    P = lf.lifted_matrix(vel_d, n)
+    op = lf.BlockToeplitz.from_system(vel_d, n)
+    v, z = RNG.standard_normal(2 * n), RNG.standard_normal(2 * n)
+    assert np.allclose(op @ v, P @ v, rtol=1e-12, atol=1e-12 * np.abs(P @ v).max())
+    assert np.allclose(op.T @ z, P.T @ z, rtol=1e-12, atol=1e-12 * np.abs(P.T @ z).max())
+    V = RNG.standard_normal((2 * n, 3))
+    assert np.allclose(op @ V, P @ V, atol=1e-12 * np.abs(P @ V).max())
+
+
+def test_feedback_inverse_matches_dense(vel_d):
+    n = 50
+    P = lf.lifted_matrix(vel_d, n)
+    gains = RNG.standard_normal((n, 2, 2)) * 0.2
+    M = np.linalg.inv(np.eye(2 * n) + P @ sla.block_diag(*gains))
+    F = lf.FeedbackInverse(vel_d, gains, chunk=7)    # chunks that do not divide n
+    v = RNG.standard_normal(2 * n)
+    assert np.allclose(F @ v, M @ v, atol=1e-12 * np.abs(M @ v).max())
+    assert np.allclose(F.T @ v, M.T @ v, atol=1e-12 * np.abs(M.T @ v).max())
+
+
+@pytest.mark.parametrize("h,n", [(1e-3, 120), (1e-2, 80)])
+def test_structured_norms_match_dense(vel_d, h, n):
+    sysd = lf.c2d(upright_model(TABLE1, outputs="velocities"), h)
+    P = lf.lifted_matrix(sysd, n)
+    lam = np.exp(0.8 * h * np.arange(n))
+    for gains in (np.broadcast_to(400 * np.eye(2), (n, 2, 2)),
+                  lam[:, None, None] * 400 * np.eye(2), np.broadcast_to(0.3 * np.eye(2), (n, 2, 2))):
+        Ld = sla.block_diag(*gains)
+        mats = [P, np.eye(2 * n) - P @ Ld, np.linalg.inv(np.eye(2 * n) + P @ Ld)]
+        stacks = [lf.StateSpaceStack.shift(sysd, n), lf.StateSpaceStack.previous_cycle(sysd, gains),
+                  lf.StateSpaceStack.current_cycle(sysd, gains)]
+        v = RNG.standard_normal(2 * n)
+        for st, M in zip(stacks, mats):
+            d = np.linalg.norm(M, 2)
+            assert lf.stack_norm(st) == pytest.approx(d, rel=1e-7)
+            op = st.operator()
+            assert np.allclose(op @ v, M @ v, atol=1e-10 * np.abs(M @ v).max())
+            assert np.allclose(op.T @ v, M.T @ v, atol=1e-10 * np.abs(M.T @ v).max())
+
+
+def test_norm2_lanczos_agrees_with_svd(vel_d):
+    n = 300   # above the dense threshold of norm2
+    op = lf.BlockToeplitz.from_system(vel_d, n)
+    assert lf.norm2(op) == pytest.approx(np.linalg.norm(op.todense(), 2), rel=1e-9)
+
+
+def test_input_stencil_is_the_masters_interpolation():
+    u = RNG.standard_normal((12, 2))
+    for order in (0, 1, 2):
+        Sa, Sb, Sc = lf.input_stencil(12, 0.1, order)
+        du, d2u = input_polynomials(u, 0.1, order)
+        assert np.allclose(Sa @ u, u[:-1])
+        assert np.allclose(Sb @ u, du[:-1]) and np.allclose(Sc @ u, d2u[:-1])
+
+
+def _reference_trial(sys, h, n, u, fb, placement, order):
+    """Fine ODE integration of the trial (the same input polynomials)."""
+    Sa, Sb, Sc = lf.input_stencil(n + 1, h, order)
+    a, b, c = Sa @ u, Sb @ u, Sc @ u
+    A, B = np.asarray(sys.A), np.asarray(sys.B)
+    K = np.zeros((2, 4)) if fb is None else fb.K
+    rate = 0.0 if fb is None else fb.rate
+    x, ys = np.zeros(4), []
+    for i in range(n):
+        ti = i * h
+        held = -np.exp(rate * ti) * K @ x if placement == "master" else None
+
+        def f(t, xx, i=i, ti=ti, held=held):
+            ufb = held if held is not None else -np.exp(rate * t) * K @ xx
+            return A @ xx + B @ (a[i] + b[i] * (t - ti) + c[i] * (t - ti) ** 2 / 2 + ufb)
+
+        x = solve_ivp(f, (ti, ti + h), x, method="Radau", rtol=1e-11, atol=1e-13).y[:, -1]
+        ys.append(x)
+    return np.array(ys)
+
+
+@pytest.mark.parametrize("fb,placement,order,rtol", [
+    (None, "fmu", 2, 1e-9),
+    (PD(8.0, 4.0), "fmu", 1, 1e-8),   # stiff loop, pole -9.9e3
+    (PD(0.5, 0.05), "master", 2, 1e-9),
+    (PD(0.5, 0.05, rate=0.8), "master", 0, 1e-9),
+    (PD(80.0, 400.0, rate=0.8), "fmu", 2, 2e-4),   # frozen gain per sub-step
+])
+def test_trial_model_matches_integration(fb, placement, order, rtol):
+    sys = upright_model(TABLE1)
+    h, n = 0.01, 25
+    model = lf.TrialModel(sys, h, n, fb, placement, order)
+    u = RNG.standard_normal((n + 1, 2))
+    y = model.simulate(u)
+    ref = _reference_trial(sys, h, n, u, fb, placement, order)
+    assert np.abs(y - ref).max() <= rtol * np.abs(ref).max()
+    G = model.dense()
+    z = RNG.standard_normal(4 * n)
+    assert np.allclose(model.G.rmatvec(z), G.T @ z, atol=1e-10 * np.abs(G.T @ z).max())
+
+
+def test_trial_model_refuses_unactuated_feedback():
+    sys = upright_model(TABLE1, actuation="motor")
+    with pytest.raises(ValueError, match="not actuated"):
+        lf.TrialModel(sys, 0.01, 10, PD(1.0, 1.0), "master")
