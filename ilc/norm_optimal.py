@@ -200,8 +200,13 @@ class NormOptimal(LearningLaw):
         lim = np.tile(self.torque_limits, n + 1)
         lo, hi = -lim - u.ravel(), lim - u.ravel()
         res = lsq_linear(A, b, bounds=(lo, hi), method="trf", lsq_solver="lsmr",
-                         lsmr_tol=1e-12, max_iter=200)
-        return res.x.reshape(n + 1, m)
+                         lsmr_tol=1e-12, tol=1e-12, max_iter=500)
+        du = np.clip(res.x, lo, hi)
+        # accept the step only if it lowers the model's cost (the iterative
+        # solve is inexact); du = 0 is feasible with cost ||e||_Q^2
+        if np.sum((A.matvec(du) - b) ** 2) > np.sum(b ** 2):
+            du = np.zeros_like(du)
+        return du.reshape(n + 1, m)
 
     def update(self, record):
         act = self.model.actuation
