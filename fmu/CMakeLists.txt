@@ -37,6 +37,7 @@ else()
   set(FMI_PLATFORM linux32)
 endif()
 
+file(GLOB ALL_SPECS ${CMAKE_SOURCE_DIR}/spec/*.toml)
 set(SHARED_SOURCES src/fmi2_wrapper.c src/cosimulation.c src/rosenbrock.c)
 set(SHARED_HEADERS src/instance.h src/model.h src/rosenbrock.h src/variable_info.h src/iwip_dynamics.h)
 
@@ -47,7 +48,7 @@ function(add_fmu MODEL)
   add_custom_command(
     OUTPUT ${gen}/modelDescription.xml ${gen}/model_variables.h ${gen}/model_variable_table.h
     COMMAND ${Python3_EXECUTABLE} ${CMAKE_SOURCE_DIR}/codegen.py ${spec} ${table1} ${gen}
-    DEPENDS ${CMAKE_SOURCE_DIR}/codegen.py ${spec} ${table1}
+    DEPENDS ${CMAKE_SOURCE_DIR}/codegen.py ${ALL_SPECS}
     COMMENT "Generating ${MODEL} model description and variable headers")
 
   set(model_dir "${CMAKE_SOURCE_DIR}/models/${MODEL}")

@@ -59,6 +59,13 @@ class Var:
 def load(spec_path, table1_path):
     spec = tomllib.loads(Path(spec_path).read_text())
     table1 = tomllib.loads(Path(table1_path).read_text())
+    if "parameters_from" in spec:
+        # share the plant's parameters (start values, tolerance) instead of repeating them
+        base = tomllib.loads((Path(spec_path).parent / spec["parameters_from"]).read_text())
+        own = {v["name"] for v in spec["variables"]}  # the spec's own definitions win
+        shared = [v for v in base["variables"] if v["causality"] == "parameter" and v["name"] not in own]
+        spec["variables"] = shared + spec["variables"]
+        spec.setdefault("table1", base.get("table1", []))
     reals = []
     for key in spec.get("table1", []):
         row = table1[key]
@@ -131,7 +138,8 @@ def model_description(spec, reals, ints):
                '    <Category name="logStatusWarning" description="Warnings"/>\n'
                '    <Category name="logAll" description="Every FMI call (when logging is on)"/>\n'
                "  </LogCategories>")
-    out.append('  <DefaultExperiment startTime="0" stopTime="3" tolerance="1e-10" stepSize="0.001"/>')
+    tolerance = next(v.start for v in reals if v.name == "rel_tolerance")
+    out.append(f'  <DefaultExperiment startTime="0" stopTime="3" tolerance="{tolerance!r}" stepSize="0.001"/>')
     out.append("  <ModelVariables>")
     for v in reals + ints:
         attrs = (f'name={quoteattr(v.name)} valueReference="{v.vr}" causality="{v.causality}" '
