@@ -23,14 +23,15 @@ import re
 from ctypes import POINTER, byref, c_double, c_int, c_size_t, c_uint, c_void_p
 
 import pytest
-from fmpy import calloc, extract, free, read_model_description
+from fmpy import calloc, free
 from fmpy.fmi1 import FMICallException, printLogMessage
 from fmpy.fmi2 import (FMU2Model, FMU2Slave, fmi2CallbackAllocateMemoryTYPE,
                        fmi2CallbackFreeMemoryTYPE, fmi2CallbackFunctions,
                        fmi2CallbackLoggerTYPE, fmi2Error)
 from fmpy.logging import addLoggerProxy
 
-from ilc.fmus import CLOSED_LOOP, PLANT, fmu_path
+from ilc.fmus import CLOSED_LOOP, PLANT
+from fmu_access import extract_fmus
 
 NAN, INF = math.nan, math.inf
 
@@ -69,23 +70,11 @@ def log():
     addLoggerProxy(byref(restore))
 
 
-class Fmu:
-    def __init__(self, name, folder):
-        self.name = name
-        self.dir = str(folder)
-        self.md = read_model_description(self.dir)
-        self.vr = {v.name: v.valueReference for v in self.md.modelVariables if v.type == "Real"}
-        self.ivr = {v.name: v.valueReference for v in self.md.modelVariables if v.type == "Integer"}
 
 
 @pytest.fixture(scope="module")
 def fmus(tmp_path_factory):
-    out = {}
-    for name in (PLANT, CLOSED_LOOP):
-        folder = tmp_path_factory.mktemp(name)
-        extract(str(fmu_path(name)), str(folder))
-        out[name] = Fmu(name, folder)
-    return out
+    return extract_fmus(tmp_path_factory)
 
 
 # ----------------------------------------------------------------------------- raw calls

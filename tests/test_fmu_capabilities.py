@@ -16,67 +16,26 @@ import math
 
 import numpy as np
 import pytest
-from fmpy import extract, read_model_description
-from fmpy.fmi2 import FMU2Model, FMU2Slave
 
-from ilc.fmus import CLOSED_LOOP, PLANT, fmu_path
+from ilc.fmus import CLOSED_LOOP, PLANT
+from fmu_access import PAPER_GAINS, STATES, extract_fmus
 
 ANALYTIC_RTOL = 1e-12
 ANALYTIC_ATOL = 1e-12
 FD_RTOL = 1e-6
 
-STATES = ("theta1", "theta2", "omega1", "omega2")
 INPUTS = {PLANT: ("tau_pivot", "tau_motor"),
           CLOSED_LOOP: ("u_ff_pivot", "u_ff_motor", "theta1_ref", "theta2_ref",
                         "omega1_ref", "omega2_ref")}
 OUTPUTS = {PLANT: STATES, CLOSED_LOOP: STATES + ("tau_pivot", "tau_motor")}
 DERS = tuple("der_" + n for n in STATES)
-PAPER_GAINS = {"Kp1": 80.0, "Kp2": 80.0, "Kd1": 400.0, "Kd2": 400.0}
 
 
-class Fmu:
-    def __init__(self, name, folder):
-        self.name = name
-        self.dir = str(folder)
-        self.md = read_model_description(self.dir)
-        self.var = {v.name: v for v in self.md.modelVariables}
-        self.vr = {v.name: v.valueReference for v in self.md.modelVariables if v.type == "Real"}
-        self.params = {v.name: float(v.start) for v in self.md.modelVariables
-                       if v.causality == "parameter" and v.type == "Real"}
-
-    def slave(self, params=None, instance_name=None):
-        s = FMU2Slave(guid=self.md.guid, unzipDirectory=self.dir,
-                      modelIdentifier=self.md.coSimulation.modelIdentifier,
-                      instanceName=instance_name or self.name)
-        s.instantiate()
-        self.setup(s, params)
-        return s
-
-    def setup(self, inst, params=None):
-        inst.setupExperiment(startTime=0.0)
-        inst.enterInitializationMode()
-        if params:
-            inst.setReal([self.vr[k] for k in params], list(params.values()))
-        inst.exitInitializationMode()
-
-    def model(self, params=None):
-        m = FMU2Model(guid=self.md.guid, unzipDirectory=self.dir,
-                      modelIdentifier=self.md.modelExchange.modelIdentifier,
-                      instanceName=self.name + "_me")
-        m.instantiate()
-        self.setup(m, params)
-        m.enterContinuousTimeMode()
-        return m
 
 
 @pytest.fixture(scope="module")
 def fmus(tmp_path_factory):
-    out = {}
-    for name in (PLANT, CLOSED_LOOP):
-        folder = tmp_path_factory.mktemp(name)
-        extract(str(fmu_path(name)), str(folder))
-        out[name] = Fmu(name, folder)
-    return out
+    return extract_fmus(tmp_path_factory)
 
 
 def params_for(name, x0=(0.3, -0.2, -0.5, 2.0), **extra):
@@ -458,7 +417,8 @@ def test_interleaved_instances_do_not_interfere(fmus):
             separate.append(drive(fmu, s, 0, 300))
         finally:
             s.freeInstance()
-    a, b, c = cl.slave(pa, "A"), cl.slave(pb, "B"), pl.slave(pc, "A")  # same name on purpose
+    a, b, c = (cl.slave(pa, instance_name="A"), cl.slave(pb, instance_name="B"),
+               pl.slave(pc, instance_name="A"))  # same name on purpose
     me = cl.model(pb)  # a model-exchange instance of the same library alongside
     try:
         chunks = {0: [], 1: [], 2: []}

@@ -17,64 +17,24 @@ import math
 
 import numpy as np
 import pytest
-from fmpy import extract, read_model_description
-from fmpy.fmi2 import FMU2Slave, fmi2LastSuccessfulTime
+from fmpy.fmi2 import fmi2LastSuccessfulTime
 from scipy.integrate import solve_ivp
 
-from ilc.fmus import CLOSED_LOOP, PLANT, fmu_path
+from ilc.fmus import CLOSED_LOOP, PLANT
+from fmu_access import PAPER_GAINS, STATES, extract_fmus
 
 THETA_TOL = 1e-8        # rad, FMU vs. Radau reference, default FMU tolerance
 COARSE_TOL = 1e-8       # rad, one 0.37 s step vs. 370 steps of 1 ms
 REF_RTOL = REF_ATOL = 1e-12
 
-STATES = ("theta1", "theta2", "omega1", "omega2")
-PAPER_GAINS = {"Kp1": 80.0, "Kp2": 80.0, "Kd1": 400.0, "Kd2": 400.0}
 CL_INPUTS = ("u_ff_pivot", "u_ff_motor", "theta1_ref", "theta2_ref", "omega1_ref", "omega2_ref")
 
 
-# --------------------------------------------------------------------------- FMU access
-
-class Fmu:
-    """An extracted FMU: model description, folder and name -> value reference."""
-
-    def __init__(self, name, folder):
-        self.name = name
-        self.dir = str(folder)
-        self.md = read_model_description(self.dir)
-        self.vr = {v.name: v.valueReference for v in self.md.modelVariables if v.type == "Real"}
-        self.ivr = {v.name: v.valueReference for v in self.md.modelVariables if v.type == "Integer"}
-        self.params = {v.name: float(v.start) for v in self.md.modelVariables
-                       if v.causality == "parameter" and v.type == "Real"}
-
-    def slave(self, params=None, tolerance=None, start_time=0.0, instance_name=None):
-        """Instantiated, initialised co-simulation slave at ``start_time``."""
-        s = FMU2Slave(guid=self.md.guid, unzipDirectory=self.dir,
-                      modelIdentifier=self.md.coSimulation.modelIdentifier,
-                      instanceName=instance_name or self.name)
-        s.instantiate()
-        s.setupExperiment(tolerance=tolerance, startTime=start_time)
-        s.enterInitializationMode()
-        if params:
-            s.setReal([self.vr[k] for k in params], list(params.values()))
-        s.exitInitializationMode()
-        return s
-
-    def steps_counter(self):
-        """Value reference of the internal-step counter, if the FMU exposes one."""
-        for name, vr in self.ivr.items():
-            if "step" in name and "reject" not in name:
-                return vr
-        return None
 
 
 @pytest.fixture(scope="module")
 def fmus(tmp_path_factory):
-    out = {}
-    for name in (PLANT, CLOSED_LOOP):
-        folder = tmp_path_factory.mktemp(name)
-        extract(str(fmu_path(name)), str(folder))
-        out[name] = Fmu(name, folder)
-    return out
+    return extract_fmus(tmp_path_factory)
 
 
 def run_cs(slave, fmu, inputs, times, coeffs):
