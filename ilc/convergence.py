@@ -28,6 +28,7 @@ from . import lifted as lf
 __all__ = ["arimoto", "learned_signal", "continuous_conditions", "sampled_loop_radius",
            "critical_step", "digital_gain_limit", "lifted_conditions",
            "frequency_condition", "frequency_response", "iteration_operator",
+           "trial_frequency_condition",
            "operator_spectral_radius", "q_filter_matrix", "q_filter_response"]
 
 
@@ -216,12 +217,21 @@ def _stable(sys, K, h, margin):
     return rd <= max(1.0, rc) * (1.0 + margin)
 
 
-def critical_step(sys, gain, horizon=0.0, actuation=None, h_max=1.0, margin=1e-9):
+def _margin(margin, h, horizon):
+    """Allowed extra growth per step: a factor 2 over the whole trial (default)."""
+    if margin is not None:
+        return margin
+    return np.log(2.0) * h / horizon if horizon > 0 else 1e-9
+
+
+def critical_step(sys, gain, horizon=0.0, actuation=None, h_max=1.0, margin=None):
     """Largest step ``h`` at which the sampled loop is as stable as the continuous one.
 
-    "As stable" means ``rho(A_d - B_d K) <= max(1, max|exp(s h)|)``, the
-    continuous loop's own growth per step; checked at the largest gain
-    weight on ``[0, T]``.  Bisection on a log scale.
+    "As stable" means ``rho(A_d - B_d K) <= max(1, max|exp(s h)|) (1 + margin)``,
+    the continuous loop's own growth per step, with by default a factor 2
+    of extra growth allowed over the trial (``margin = ln 2 h / T``; 1e-9
+    without a horizon); checked at the largest gain weight on ``[0, T]``.
+    Bisection on a log scale.
 
     Returns
     -------
@@ -231,11 +241,15 @@ def critical_step(sys, gain, horizon=0.0, actuation=None, h_max=1.0, margin=1e-9
     actuation = _default_actuation(B, actuation)
     K, rate = _act_gain(gain, actuation)
     K = K * max(1.0, float(np.exp(rate * horizon)))
-    if _stable(sys, K, h_max, margin):
+
+    def ok(h):
+        return _stable(sys, K, h, _margin(margin, h, horizon))
+
+    if ok(h_max):
         return h_max
     lo, hi = 0.0, h_max
     h = h_max
-    while not _stable(sys, K, h, margin):
+    while not ok(h):
         hi = h
         h /= 4.0
         if h < 1e-14:
@@ -243,7 +257,7 @@ def critical_step(sys, gain, horizon=0.0, actuation=None, h_max=1.0, margin=1e-9
     lo = h
     for _ in range(80):
         mid = np.sqrt(lo * hi)
-        if _stable(sys, K, mid, margin):
+        if ok(mid):
             lo = mid
         else:
             hi = mid
@@ -252,13 +266,13 @@ def critical_step(sys, gain, horizon=0.0, actuation=None, h_max=1.0, margin=1e-9
     return lo
 
 
-def digital_gain_limit(sys, gain, h, horizon=0.0, actuation=None, margin=1e-9,
+def digital_gain_limit(sys, gain, h, horizon=0.0, actuation=None, margin=None,
                        scales=None):
     """How much of a feedback gain a digital loop at step ``h`` can have.
 
     Scales the whole gain by ``s`` and finds the largest ``s`` for which the
     sampled loop is as stable as the continuous one (see
-    :func:`critical_step`), at the largest weight on ``[0, T]``.
+    :func:`critical_step`, same ``margin``), at the largest weight on ``[0, T]``.
 
     Returns
     -------
@@ -273,6 +287,7 @@ def digital_gain_limit(sys, gain, h, horizon=0.0, actuation=None, margin=1e-9,
     K = K * max(1.0, float(np.exp(rate * horizon)))
     if scales is None:
         scales = np.logspace(-6, 3, 361)
+    margin = _margin(margin, float(h), horizon)
     Ad, Bd = _zoh(A, B, float(h))
     rd = np.array([_rho(Ad - s * Bd @ K) for s in scales])
     rc = np.array([float(np.max(np.abs(np.exp(np.linalg.eigvals(A - s * B @ K) * h))))
@@ -579,3 +594,68 @@ def operator_spectral_radius(op, tol=1e-8, maxiter=None, block=None):
         if len(vals) == 0:
             return float("nan")
     return float(np.max(np.abs(vals)))
+
+
+def trial_frequency_condition(sys, gain, h, kind="current", placement="fmu", interpolation=0,
+                              stabilizer=None, shift=1, weight=1.0, q=None, omega=None,
+                              actuation=None):
+    """Frequency-domain condition of the per-trial map as the master runs it.
+
+    With the learned output ``z = C_z x`` and gain ``S`` of
+    :func:`learned_signal`, the error of the learned signal obeys (frozen
+    gain weight ``w``, trial long against the loop's time constants)::
+
+        current:   E(z) = I - C_z (zI - Phi)^-1 Bt(z) w S
+        previous:  E(z) = I - z^s C_z (zI - Phi)^-1 Bt(z) w S
+
+    where ``Phi`` is the step map of the loop that runs during the trial
+    (continuous in the FMU or sampled in the master) and ``Bt(z)`` the
+    input map of the master's interpolation polynomial
+    (``Gamma0 + Gamma1 sb(z) + Gamma2 sc(z)``, see
+    :func:`ilc.lifted.input_stencil`).  ``sup_w s_max(Q E(e^{jw})) < 1`` is
+    sufficient for monotone convergence of long trials.
+
+    Returns
+    -------
+    sup : float
+    omega : ndarray (rad/sample)
+    sigma : ndarray
+    stable : bool
+        Whether ``Phi`` is stable (otherwise ``sup`` certifies nothing).
+    """
+    A, B = np.asarray(sys.A, float), np.asarray(sys.B, float)
+    act = _default_actuation(B, actuation)
+    K = np.asarray(gain.K, float)[act]
+    Cz, S = learned_signal(gain.K, act)
+    loop = (weight * K) if kind == "current" else (
+        None if stabilizer is None else np.asarray(stabilizer.K, float)[act])
+    m = B.shape[1]
+    if loop is not None and placement == "fmu":
+        Phi, Gam = lf.polynomial_hold(A - B @ loop, B, h)
+    else:
+        Phi, Gam = lf.polynomial_hold(A, B, h)
+        if loop is not None:
+            Phi = Phi - Gam[:, :m] @ loop
+    if omega is None:
+        omega = np.logspace(-6, np.log10(np.pi), 2000)
+    omega = np.asarray(omega, dtype=float)
+    z = np.exp(1j * omega)
+    G0, G1, G2 = Gam[:, :m], Gam[:, m:2 * m], Gam[:, 2 * m:]
+    if interpolation == 0:
+        sb = sc = np.zeros_like(z)
+    elif interpolation == 1:
+        sb, sc = (z - 1.0) / h, np.zeros_like(z)
+    else:
+        sb, sc = (-3.0 + 4.0 * z - z**2) / (2.0 * h), (1.0 - 2.0 * z + z**2) / h**2
+    p = Cz.shape[0]
+    lead = np.ones_like(z) if kind == "current" else z ** shift
+    sig = np.empty(omega.size)
+    for k, zk in enumerate(z):
+        Bt = G0 + G1 * sb[k] + G2 * sc[k]
+        Gz = Cz @ np.linalg.solve(zk * np.eye(A.shape[0]) - Phi, Bt)
+        M = np.eye(p) - lead[k] * Gz @ (weight * S)
+        sig[k] = np.linalg.svd(M, compute_uv=False)[0]
+    if q is not None:
+        sig = sig * np.asarray(q, dtype=float)
+    stable = bool(np.max(np.abs(np.linalg.eigvals(Phi))) < 1.0)
+    return float(np.max(sig)), omega, sig, stable

@@ -98,12 +98,11 @@ def markov_parameters(sysd, n):
 
 def _toeplitz_dense(markov):
     n, p, m = markov.shape
-    P = np.zeros((n * p, n * m))
+    P = np.zeros((n, p, n, m))
     for k in range(n):
-        blk = markov[k]
-        for j in range(n - k):
-            P[(j + k) * p:(j + k + 1) * p, j * m:(j + 1) * m] = blk
-    return P
+        i = np.arange(k, n)
+        P[i, :, i - k, :] = markov[k]
+    return P.reshape(n * p, n * m)
 
 
 def lifted_matrix(sysd, n):
