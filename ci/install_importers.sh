@@ -9,7 +9,7 @@
 #
 # fmi-sim is cargo-installed into ${CARGO_HOME:-~/.cargo}/bin, outside the work
 # tree, so that a fresh clone on the same machine does not rebuild it (a first
-# build takes several minutes on 2 cores).  ILC_SKIP_FMI_SIM=1 skips it.
+# build takes a few minutes on 2 cores).  ILC_SKIP_FMI_SIM=1 skips it.
 set -euo pipefail
 cd "$(dirname "$0")/.."
 
@@ -26,7 +26,6 @@ have_lib 'libtbb\.so\.12' || need_apt+=(libtbb12)
 command -v java >/dev/null || need_apt+=(openjdk-17-jdk-headless)
 command -v mvn >/dev/null || need_apt+=(maven)
 if [ "${ILC_SKIP_FMI_SIM:-0}" != 1 ]; then
-  command -v cargo >/dev/null || need_apt+=(cargo)
   compgen -G '/usr/lib/llvm-*/lib/libclang.so' >/dev/null || need_apt+=(libclang-dev)
 fi
 if [ ${#need_apt[@]} -gt 0 ]; then
@@ -51,16 +50,21 @@ log "building the FMI4j harness"
 python3 -c "import sys; sys.path.insert(0, 'ci/importers'); import runners; print(runners.build_fmi4j())"
 
 # --- crates.io: fmi-sim ----------------------------------------------------------
-if [ "${ILC_SKIP_FMI_SIM:-0}" != 1 ]; then
+if [ "${ILC_SKIP_FMI_SIM:-0}" != 1 ] && ! command -v cargo >/dev/null; then
+  # Debian's own cargo is too old for fmi-sim (edition 2024): a rustup toolchain is needed
+  log "WARNING: cargo not found, fmi-sim not installed (tests/test_importers.py will fail in CI)"
+elif [ "${ILC_SKIP_FMI_SIM:-0}" != 1 ]; then
   bin="${CARGO_HOME:-$HOME/.cargo}/bin/fmi-sim"
   # fmi-sim --version prints "Error: fmi-sim X.Y.Z" on stderr and exits 1
   have=$([ -x "$bin" ] && "$bin" --version 2>&1 || true)
   if [[ "$have" == *"fmi-sim $FMI_SIM_VERSION"* ]]; then
     log "fmi-sim $FMI_SIM_VERSION already installed"
   else
-    log "cargo install fmi-sim $FMI_SIM_VERSION (several minutes on a fresh machine)"
+    log "cargo install fmi-sim $FMI_SIM_VERSION (a few minutes on a fresh machine)"
     t1=$SECONDS
-    cargo install --locked --quiet fmi-sim --version "$FMI_SIM_VERSION"
+    # unoptimised and without debug info: about 3x quicker to build than a release
+    # build (2.5 instead of 8.5 CPU minutes here), and as exact (the FMU does the maths)
+    CARGO_PROFILE_DEV_DEBUG=0 cargo install --locked --quiet --debug fmi-sim --version "$FMI_SIM_VERSION"
     log "fmi-sim built in $((SECONDS - t1)) s"
   fi
 fi

@@ -88,3 +88,21 @@ def test_closed_loop_torques_follow_the_control_law(references):
                                          + v["Kd2"] * (v["omega2_ref"] - w2))
     np.testing.assert_allclose(tau_p, expect_p, rtol=1e-12, atol=1e-12)
     np.testing.assert_allclose(tau_m, expect_m, rtol=1e-12, atol=1e-12)
+
+
+@pytest.mark.parametrize("model", [PLANT, CLOSED_LOOP])
+def test_fmi_sim_model_exchange_matches_fmpy_euler(model):
+    """The model-exchange interface too: fmi-sim's forward Euler against fmpy's (same steps,
+    so the same arithmetic), and both near the co-simulation's accurate solution."""
+    version = require("fmi-sim")
+    sc = runners.ME_SCENARIOS[model]
+    args = (fmu_path(model), sc["step"], sc["n_steps"], sc["outputs"], sc["values"])
+    ref = runners.run_fmpy_me_euler(*args)
+    assert np.all(np.isfinite(ref)) and np.ptp(ref[:, 1]) > 1e-2
+    result = runners.run_fmi_sim_me(*args)
+    deviation = runners.max_deviation(result, ref)
+    print(f"fmi-sim {version} {model} model exchange: max relative deviation {deviation:.3g}")
+    assert deviation <= TOLERANCE
+    # and Euler's first-order error from the co-simulation (RODAS4) solution is small
+    accurate = runners.run_fmpy(*args)
+    assert runners.max_deviation(result, accurate) < 2e-2

@@ -189,12 +189,16 @@ def fmi_sim_executable():
 
 def run_fmi_sim(fmu, step, n_steps, outputs, values):
     """rust-fmi's fmi-sim command line, co-simulation; CSV output file."""
+    return _fmi_sim(fmu, "co-simulation", [], step, n_steps, outputs, values)
+
+
+def _fmi_sim(fmu, interface, options, step, n_steps, outputs, values):
     exe = fmi_sim_executable()
     if exe is None:
         raise RuntimeError("fmi-sim not found")
     with tempfile.TemporaryDirectory() as tmp:
         out_csv = Path(tmp) / "out.csv"
-        cmd = [exe, "-q", "--model", str(fmu), "-o", str(out_csv), "co-simulation",
+        cmd = [exe, "-q", "--model", str(fmu), "-o", str(out_csv), interface, *options,
                "-s", "0", "-f", repr(n_steps * step), "--output-interval", repr(float(step))]
         for k, v in values.items():
             cmd += ["--init-values", f"{k}={float(v)!r}"]
@@ -211,6 +215,25 @@ def run_fmi_sim(fmu, step, n_steps, outputs, values):
     if data.shape[0] != n_steps + 1 or data[0, 0] != 0.0:
         raise RuntimeError(f"fmi-sim wrote {data.shape[0]} rows from t = {data[0, 0]}, "
                            f"expected {n_steps + 1} from t = 0")
+    return data[1:]
+
+
+def run_fmi_sim_me(fmu, step, n_steps, outputs, values):
+    """fmi-sim's model-exchange mode: its own forward Euler at ``step``."""
+    return _fmi_sim(fmu, "model-exchange", ["--step", repr(float(step))], step, n_steps,
+                    outputs, values)
+
+
+def run_fmpy_me_euler(fmu, step, n_steps, outputs, values):
+    """Reference for :func:`run_fmi_sim_me`: fmpy's model exchange with its Euler solver."""
+    from fmpy import simulate_fmu
+
+    res = simulate_fmu(str(fmu), fmi_type="ModelExchange", solver="Euler", step_size=step,
+                       output_interval=step, start_time=0.0, stop_time=n_steps * step,
+                       start_values=dict(values), output=list(outputs))
+    data = np.column_stack([res["time"], *(res[k] for k in outputs)])
+    if data.shape[0] != n_steps + 1:
+        raise RuntimeError(f"fmpy returned {data.shape[0]} rows, expected {n_steps + 1}")
     return data[1:]
 
 
@@ -232,6 +255,20 @@ SCENARIOS = {
                    "Kp1": 80.0, "Kp2": 80.0, "Kd1": 400.0, "Kd2": 400.0, "gain_rate": 0.3,
                    "theta1_ref": 0.05, "theta2_ref": 0.5, "omega1_ref": 0.0, "omega2_ref": 0.0,
                    "u_ff_pivot": -0.01, "u_ff_motor": 0.02},
+    },
+}
+
+
+# for model exchange with forward Euler (fmi-sim, fmpy): mild gains, small step
+ME_SCENARIOS = {
+    "InertiaWheelPendulum": {
+        "step": 1e-3, "n_steps": 500, "outputs": STATES,
+        "values": {"theta1_start": 0.3, "omega2_start": 2.0, "l1": 0.07, "tau_motor": 0.05},
+    },
+    "InertiaWheelPendulumClosedLoop": {
+        "step": 1e-3, "n_steps": 1000, "outputs": STATES + ["tau_pivot", "tau_motor"],
+        "values": {"theta1_start": 0.3, "Kp1": 2.0, "Kd1": 0.5, "Kp2": 0.02, "Kd2": 0.005,
+                   "gain_rate": 0.3, "theta2_ref": 0.5, "u_ff_motor": 0.01},
     },
 }
 
@@ -268,7 +305,7 @@ def availability(name):
     if name == "fmi-sim":
         exe = fmi_sim_executable()
         if exe is None:
-            return False, "fmi-sim not installed (ci/install_importers.sh installs it)"
+            return False, "fmi-sim not found in ${CARGO_HOME:-~/.cargo}/bin nor on PATH"
         proc = subprocess.run([exe, "--version"], capture_output=True, text=True)
         words = (proc.stdout + proc.stderr).split()  # "Error: fmi-sim 0.7.0" on stderr
         return True, words[words.index("fmi-sim") + 1] if "fmi-sim" in words else "?"
