@@ -7,6 +7,7 @@
 """
 
 import shutil
+import subprocess
 import sys
 import zipfile
 from pathlib import Path
@@ -21,7 +22,7 @@ from fmpy.validation import validate_fmu
 sys.path.insert(0, str(Path(__file__).resolve().parent.parent / "ci" / "importers"))
 import runners  # noqa: E402
 
-from ilc.fmus import CLOSED_LOOP, PLANT, fmu_path  # noqa: E402
+from ilc.fmus import CLOSED_LOOP, PLANT, fmi_headers_dir, fmu_path  # noqa: E402
 
 MODELS = [PLANT, CLOSED_LOOP]
 
@@ -84,3 +85,22 @@ def test_source_only_fmu_compiles_and_simulates_identically(model, source_built)
     print(f"{model}: source-built vs shipped binary, bitwise equal: "
           f"{np.array_equal(compiled, shipped)}, max relative deviation {deviation:.3g}")
     assert deviation <= 1e-14
+
+
+@pytest.mark.parametrize("model", MODELS)
+def test_sources_compile_without_warnings_as_strict_c99(model, tmp_path):
+    """An importer compiling sources/ with strict flags gets no warning: every
+    listed source file, C99, -Wall -Wextra -Wpedantic -Werror, at -O0 and -O2."""
+    cc = shutil.which("cc") or shutil.which("gcc")
+    if cc is None:
+        pytest.skip("no C compiler")
+    extract(str(fmu_path(model)), str(tmp_path))
+    md = read_model_description(str(tmp_path))
+    sources = tmp_path / "sources"
+    for opt in ("-O0", "-O2"):
+        for f in [f for b in md.buildConfigurations for fs in b.sourceFileSets for f in fs.sourceFiles]:
+            res = subprocess.run([cc, opt, "-std=c99", "-Wall", "-Wextra", "-Wpedantic", "-Werror",
+                                  "-c", str(sources / f), "-I", str(sources),
+                                  "-I", str(fmi_headers_dir()), "-o", str(tmp_path / "x.o")],
+                                 capture_output=True, text=True)
+            assert res.returncode == 0, f"{f} {opt}:\n{res.stderr}"

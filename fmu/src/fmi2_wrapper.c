@@ -491,6 +491,7 @@ static int jacobian_row(const ModelInstance *inst, fmi2ValueReference vr, double
             return 0;
         }
     }
+#if NUM_ALGEBRAIC_OUTPUTS > 0
     for (int j = 0; j < NUM_ALGEBRAIC_OUTPUTS; j++) {
         if (ALGEBRAIC_OUTPUT_VRS[j] == vr) {
             double dydx[N_ALG_ARRAY * NUM_STATES], dydu[N_ALG_ARRAY * NUM_INPUTS];
@@ -500,6 +501,7 @@ static int jacobian_row(const ModelInstance *inst, fmi2ValueReference vr, double
             return 0;
         }
     }
+#endif
     return -1;
 }
 

@@ -55,7 +55,7 @@ void model_derivatives(const double *r, double t, const double *x, const double 
 }
 
 /* d tau_j / d x (NUM_STATES) and d tau_j / d u (NUM_INPUTS), from feedback()'s partials */
-static void torque_jacobian(const double dtau[2][5], double dtau_dx[2][NUM_STATES],
+static void torque_jacobian(double dtau[2][5], double dtau_dx[2][NUM_STATES],
                             double dtau_du[2][NUM_INPUTS]) {
     static const int xs[2][2] = {{X_THETA1, X_OMEGA1}, {X_THETA2, X_OMEGA2}};
     static const int us[2][3] = {{U_U_FF_PIVOT, U_THETA1_REF, U_OMEGA1_REF},
