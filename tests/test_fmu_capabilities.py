@@ -38,10 +38,12 @@ def fmus(tmp_path_factory):
     return extract_fmus(tmp_path_factory)
 
 
-def params_for(name, x0=(0.3, -0.2, -0.5, 2.0), **extra):
+def params_for(name, x0=(0.3, -0.2, -0.5, 2.0), sparsity=False, **extra):
     p = dict(zip(("theta1_start", "theta2_start", "omega1_start", "omega2_start"), x0))
     if name == CLOSED_LOOP:
         p.update(PAPER_GAINS, gain_rate=0.8)
+    if name == CLOSED_LOOP and sparsity:  # cross gains too: every declared dependency is live
+        p.update(Kp12=3.0, Kd12=0.5, Kp21=-40.0, Kd21=-6.0)
     p.update(extra)
     return p
 
@@ -202,11 +204,13 @@ class Analytic:
     def closed_loop(self, t, x):
         """A (4x4), B (4x6), C (6x4), D (6x6) of the closed loop."""
         p, w = self.p, math.exp(self.p["gain_rate"] * t)
-        kp1, kp2, kd1, kd2 = p["Kp1"], p["Kp2"], p["Kd1"], p["Kd2"]
+        # gain matrices on (theta1, theta2) and (omega1, omega2) errors; cross gains off-diagonal
+        kp = np.array([[p["Kp1"], p.get("Kp12", 0.0)], [p.get("Kp21", 0.0), p["Kp2"]]])
+        kd = np.array([[p["Kd1"], p.get("Kd12", 0.0)], [p.get("Kd21", 0.0), p["Kd2"]]])
         Ap, Bp = self.plant(x)
         # torques: tau = Tx x + Tu u
-        Tx = np.array([[-w * kp1, 0, -w * kd1, 0], [0, -w * kp2, 0, -w * kd2]])
-        Tu = np.array([[1, 0, w * kp1, 0, w * kd1, 0], [0, 1, 0, w * kp2, 0, w * kd2]])
+        Tx = -w * np.hstack([kp, kd])
+        Tu = np.hstack([np.eye(2), w * kp, w * kd])
         A = Ap + Bp @ Tx
         B = Bp @ Tu
         C = np.vstack([np.eye(4), Tx])
@@ -246,9 +250,10 @@ POINTS = [(0.0, (0.3, -0.2, -0.5, 2.0)), (0.7, (2.5, 10.0, 1.5, -30.0))]
 
 @pytest.mark.parametrize("name", MODELS)
 @pytest.mark.parametrize("t, x", POINTS)
-def test_directional_derivatives_model_exchange(fmus, name, t, x):
+@pytest.mark.parametrize("cross_gains", [False, True])
+def test_directional_derivatives_model_exchange(fmus, name, t, x, cross_gains):
     fmu = fmus[name]
-    p = params_for(name)
+    p = params_for(name, sparsity=cross_gains)
     m = fmu.model(p)
     u = [0.013, -0.021, 0.4, -0.7, 1.1, 0.9][:len(INPUTS[name])]
     knowns = STATES + INPUTS[name]
@@ -328,7 +333,7 @@ def test_model_structure_matches_sparsity(fmus, name):
     unknowns = DERS + OUTPUTS[name]
     # union of nonzero patterns at a few random points (no accidental zeros)
     rng = np.random.default_rng(7)
-    m = fmu.model(params_for(name))
+    m = fmu.model(params_for(name, sparsity=True))
     nz = np.zeros((len(unknowns), len(knowns)), bool)
     try:
         for _ in range(3):
@@ -365,7 +370,8 @@ def test_model_structure_matches_sparsity(fmus, name):
 UNITS = {"m1": "kg", "m2": "kg", "l1": "m", "l2": "m", "i1": "kg.m2", "i2": "kg.m2",
          "g": "m/s2", "theta1_start": "rad", "theta2_start": "rad", "omega1_start": "rad/s",
          "omega2_start": "rad/s", "Kp1": "N.m/rad", "Kp2": "N.m/rad", "Kd1": "N.m.s/rad",
-         "Kd2": "N.m.s/rad", "gain_rate": "1/s", "tau_pivot": "N.m", "tau_motor": "N.m",
+         "Kd2": "N.m.s/rad", "Kp12": "N.m/rad", "Kp21": "N.m/rad",
+         "Kd12": "N.m.s/rad", "Kd21": "N.m.s/rad", "gain_rate": "1/s", "tau_pivot": "N.m", "tau_motor": "N.m",
          "u_ff_pivot": "N.m", "u_ff_motor": "N.m", "theta1_ref": "rad", "theta2_ref": "rad",
          "omega1_ref": "rad/s", "omega2_ref": "rad/s", "theta1": "rad", "theta2": "rad",
          "omega1": "rad/s", "omega2": "rad/s", "der_theta1": "rad/s", "der_theta2": "rad/s",

@@ -96,6 +96,8 @@ def random_point(rng, name, defaults, inputs):
     if name == CLOSED_LOOP:
         parameters.update(Kp1=rng.uniform(-50, 200), Kd1=rng.uniform(-5, 20),
                           Kp2=rng.uniform(-1, 5), Kd2=rng.uniform(-0.1, 0.5),
+                          Kp12=rng.uniform(-5, 5), Kd12=rng.uniform(-0.5, 0.5),
+                          Kp21=rng.uniform(-50, 50), Kd21=rng.uniform(-5, 5),
                           gain_rate=rng.uniform(-1.0, 1.0))
     states = {"theta1": rng.uniform(-np.pi, np.pi), "theta2": rng.uniform(-50, 50),
               "omega1": rng.uniform(-10, 10), "omega2": rng.uniform(-300, 300)}

@@ -47,7 +47,7 @@ package InertiaWheelPendulum
   end Plant;
 
   model ClosedLoop
-    "Plant driven by feedforward torques plus PD feedback whose gains grow as exp(gain_rate*time)"
+    "Plant driven by feedforward torques plus state feedback (per-joint and cross-coupling PD gains) growing as exp(gain_rate*time)"
     // The physical parameters and start values are those of the component
     // plant (plant.m1, ..., plant.omega2_start); the FMU exposes them without
     // the "plant." prefix.  They are not re-declared here and bound with
@@ -57,6 +57,10 @@ package InertiaWheelPendulum
     parameter Real Kp2(unit = "N.m/rad") = 0 "Proportional gain, motor joint";
     parameter Real Kd1(unit = "N.m.s/rad") = 0 "Derivative gain, pivot joint";
     parameter Real Kd2(unit = "N.m.s/rad") = 0 "Derivative gain, motor joint";
+    parameter Real Kp12(unit = "N.m/rad") = 0 "Cross gain, wheel-angle error to pivot torque";
+    parameter Real Kd12(unit = "N.m.s/rad") = 0 "Cross gain, wheel-velocity error to pivot torque";
+    parameter Real Kp21(unit = "N.m/rad") = 0 "Cross gain, pendulum-angle error to motor torque";
+    parameter Real Kd21(unit = "N.m.s/rad") = 0 "Cross gain, pendulum-velocity error to motor torque";
     parameter Real gain_rate(unit = "1/s") = 0 "Exponential growth rate of the feedback gains";
     input Real u_ff_pivot(unit = "N.m") "Feedforward torque, pivot joint";
     input Real u_ff_motor(unit = "N.m") "Feedforward torque, motor joint";
@@ -72,8 +76,10 @@ package InertiaWheelPendulum
     output Real tau_motor(unit = "N.m") "Applied motor torque";
     Plant plant "The open-loop pendulum";
   equation
-    tau_pivot = u_ff_pivot + exp(gain_rate * time) * (Kp1 * (theta1_ref - theta1) + Kd1 * (omega1_ref - omega1));
-    tau_motor = u_ff_motor + exp(gain_rate * time) * (Kp2 * (theta2_ref - theta2) + Kd2 * (omega2_ref - omega2));
+    tau_pivot = u_ff_pivot + exp(gain_rate * time) * (Kp1 * (theta1_ref - theta1) + Kd1 * (omega1_ref - omega1)
+      + Kp12 * (theta2_ref - theta2) + Kd12 * (omega2_ref - omega2));
+    tau_motor = u_ff_motor + exp(gain_rate * time) * (Kp21 * (theta1_ref - theta1) + Kd21 * (omega1_ref - omega1)
+      + Kp2 * (theta2_ref - theta2) + Kd2 * (omega2_ref - omega2));
     plant.tau_pivot = tau_pivot;
     plant.tau_motor = tau_motor;
     theta1 = plant.theta1;
