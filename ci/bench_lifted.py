@@ -13,7 +13,8 @@ exp(0.8 t)) it computes ||P||, ||I - P L|| (previous cycle) and
 * dense: numpy.linalg.norm(M, 2) of the formed matrices (SVD).
 
 It prints wall time and memory of each (tracemalloc peak of the numpy
-allocations, and the process' peak RSS) and the relative differences.
+allocations, measured in a second, traced run for the structured
+computations; and the process' peak RSS) and the relative differences.
 
     python ci/bench_lifted.py [--n 3000] [--h 1e-3] [--skip-dense]
 """
@@ -37,13 +38,25 @@ def rss_mb():
     return resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024.0
 
 
-def measure(fn):
+def measure(fn, twice=True):
+    """(value, wall time, peak MB of traced allocations).
+
+    tracemalloc slows the many small numpy allocations of the structured
+    recursions, so with ``twice`` the time comes from an untraced run and the
+    memory from a second, traced one.
+    """
+    if twice:
+        t0 = time.perf_counter()
+        value = fn()
+        dt = time.perf_counter() - t0
     tracemalloc.start()
     t0 = time.perf_counter()
-    value = fn()
-    dt = time.perf_counter() - t0
+    value2 = fn()
+    dt2 = time.perf_counter() - t0
     _, peak = tracemalloc.get_traced_memory()
     tracemalloc.stop()
+    if not twice:
+        value, dt = value2, dt2
     return value, dt, peak / 2**20
 
 
@@ -105,7 +118,7 @@ def main(argv=None):
                     PL[np.diag_indices(2 * n)] += 1.0
                     return np.linalg.norm(np.linalg.inv(PL), 2)
 
-                d_val, d_t, d_mb = measure(dense)
+                d_val, d_t, d_mb = measure(dense, twice=False)
             rel = abs(s_val - d_val) / abs(d_val) if np.isfinite(d_val) else float("nan")
             full = f"{name} [{label}]"
             rows.append((full, s_val, s_t, s_mb, d_val, d_t, d_mb, rel))
