@@ -31,6 +31,23 @@ Example TOML (``ilc run --config FILE``)::
 
     [reference]
     kind = "paper"        # paper | sine
+
+The real pendulum with its LQR loop running inside the ClosedLoop FMU::
+
+    name = "single-motor-fmu"
+    configuration = "single-motor"
+    trials = 10
+    placement = "fmu"     # continuous lqr; "master": dlqr sampled at the step
+    mismatch = { i1 = 1.1, i2 = 1.1 }
+
+    [law]
+    type = "current"
+    feedback = "lqr"
+    lqr_q = [1e4, 1.0]    # on [theta1, omega1]
+    lqr_r = 1e-2
+
+    [reference]
+    kind = "sine"         # theta1 = 0.2 sin 3t, wheel free
 """
 
 import copy
@@ -124,11 +141,14 @@ class LawConfig:
         ``Kd`` of the learning); ``none``: repeat the first feedforward.
     feedback : {"pd", "lqr", "none"}
         Current-cycle feedback: PD with ``Kp``, ``Kd``, ``rate``; ``lqr``: the
-        single-motor stabiliser designed by ``dlqr`` on the design model
-        (weights ``lqr_q`` on ``[theta1, omega1]``, ``lqr_r``).
+        single-motor stabiliser designed on the design model (weights
+        ``lqr_q`` on ``[theta1, omega1]``, ``lqr_r``), by ``dlqr`` at the
+        step when sampled in the master, by continuous ``lqr`` when it runs
+        inside the ClosedLoop FMU (its cross gains ``Kp21``, ``Kd21``).
     Kp, Kd : gain
-        Feedback gains (number, ``[pivot, motor]`` or 2x2); the defaults
-        are the paper's D-type law (``Kd = 400``).
+        Feedback gains (number, ``[pivot, motor]`` or 2x2, the off-diagonal
+        entries being cross-coupling gains); the defaults are the paper's
+        D-type law (``Kd = 400``).
     rate : float
         ``n`` of the exponential variable gain ``exp(n t)`` (eq. 10).
     learn_Kp, learn_Kd, learn_rate : gain, gain, float
@@ -247,7 +267,8 @@ class Experiment:
         Communication step h (s); ``horizon`` must be a multiple.
     placement : {"fmu", "master"}
         Where the current-cycle feedback runs: continuously in the
-        ClosedLoop FMU or sampled in the master (plant FMU).
+        ClosedLoop FMU (any 2x4 gain, through its diagonal and cross
+        gains) or sampled in the master (plant FMU).
     fmu : str or None
         FMU path (default: the built plant or ClosedLoop FMU).
     tolerance : float
@@ -367,16 +388,6 @@ class Experiment:
             if self.disturbance.kind != "none":
                 raise ValueError("disturbance.kind: tau_pivot is actuated in the fully "
                                  "actuated reading; disturbances belong to 'single-motor'")
-        if law.feedback == "lqr" and self.placement == "fmu":
-            raise ValueError("placement: the LQR stabiliser feeds theta1 back to the motor, "
-                             "which the ClosedLoop FMU's per-joint gains cannot do; use "
-                             "placement 'master'")
-        if law.feedback == "pd" and self.placement == "fmu":
-            for name in ("Kp", "Kd"):
-                g = _gain(name, getattr(law, name))
-                if g[0, 1] or g[1, 0]:
-                    raise ValueError(f"law.{name}: the ClosedLoop FMU takes per-joint gains "
-                                     f"only; use placement 'master' for cross-coupling gains")
 
     # ----------------------------------------------------------- conversions
     def to_dict(self):
@@ -468,7 +479,8 @@ def build_feedback(exp, design=None):
     if law.feedback == "none":
         return None
     if law.feedback == "lqr":
-        return single_motor_lqr(design or exp.design_parameters(), exp.step,
+        step = exp.step if exp.placement == "master" else None   # None: continuous lqr
+        return single_motor_lqr(design or exp.design_parameters(), step,
                                 q=law.lqr_q, r=law.lqr_r)
     return PD(_gain("Kp", law.Kp), _gain("Kd", law.Kd), law.rate)
 

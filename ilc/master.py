@@ -11,9 +11,11 @@ low-level FMI functions with preallocated ctypes views of numpy buffers.
 Two FMU kinds, chosen by where the current-cycle feedback runs:
 
 ``placement="fmu"``
-    The ClosedLoop FMU computes ``tau_j = u_ff_j + exp(n t) (Kp_j e_j +
-    Kd_j de_j/dt)`` continuously; the master feeds ``u_ff`` and the
-    reference and reads the applied torques.
+    The ClosedLoop FMU computes ``tau_j = u_ff_j + exp(n t) sum_k (Kp_jk
+    e_k + Kd_jk de_k/dt)`` continuously (the full 2x4 gain through its
+    diagonal and cross-coupling gains, :func:`closed_loop_parameters`);
+    the master feeds ``u_ff`` and the reference and reads the applied
+    torques.
 ``placement="master"``
     The plant FMU; the master samples the outputs at each communication
     point and holds ``u_fb = exp(n t_i) K e(t_i)`` over the step (a digital
@@ -34,7 +36,8 @@ import numpy as np
 from .laws import N_INPUTS, N_OUTPUTS, OUTPUT_NAMES, TrialRecord
 
 __all__ = ["TrialRunner", "TrialError", "DivergenceGuard", "RunResult", "run_ilc",
-           "input_polynomials", "check_sampled_loop", "time_grid"]
+           "input_polynomials", "check_sampled_loop", "time_grid", "closed_loop_parameters",
+           "CLOSED_LOOP_GAINS"]
 
 PLANT_PARAMETERS = ("m1", "m2", "l1", "l2", "i1", "i2", "g")
 START_NAMES = ("theta1_start", "theta2_start", "omega1_start", "omega2_start")
@@ -209,6 +212,45 @@ def _largest_stable_step(A, B, K, poles, h_hi):
     return lo
 
 
+#: ClosedLoop FMU gain parameters: name -> (torque row, error column) of the 2x4 K
+#: (Kp_jk: torque j per rad of joint k's angle error, Kd_jk: per rad/s of its speed error)
+CLOSED_LOOP_GAINS = {"Kp1": (0, 0), "Kp12": (0, 1), "Kd1": (0, 2), "Kd12": (0, 3),
+                     "Kp21": (1, 0), "Kp2": (1, 1), "Kd21": (1, 2), "Kd2": (1, 3)}
+CROSS_GAINS = ("Kp12", "Kd12", "Kp21", "Kd21")
+
+
+def closed_loop_parameters(gain, variables=None):
+    """ClosedLoop FMU parameters realising the feedback ``gain``.
+
+    The FMU applies ``tau_j = u_ff_j + exp(gain_rate t) sum_k (Kp_jk e_k +
+    Kd_jk de_k/dt)`` (``Kp_11 = Kp1``, ``Kp_22 = Kp2``, likewise ``Kd``), so
+    any 2x4 ``K`` maps onto its diagonal and cross-coupling gains.
+
+    Parameters
+    ----------
+    gain : Gain
+    variables : collection of str, optional
+        The FMU's variable names.  An FMU built before the cross-coupling
+        gains existed is given only the diagonal ones, and refused if
+        ``gain`` has cross terms.
+
+    Returns
+    -------
+    dict
+        ``{Kp1, Kp12, ..., Kd2, gain_rate: value}``.
+    """
+    names = list(CLOSED_LOOP_GAINS)
+    if variables is not None and not all(n in variables for n in CROSS_GAINS):
+        if not gain.is_diagonal():
+            raise ValueError("this ClosedLoop FMU has no cross-coupling gains (Kp12, Kd12, "
+                             "Kp21, Kd21) for the feedback's off-diagonal terms; rebuild it "
+                             "('ilc build-fmu') or use placement='master'")
+        names = [n for n in names if n not in CROSS_GAINS]
+    params = {n: float(gain.K[CLOSED_LOOP_GAINS[n]]) for n in names}
+    params["gain_rate"] = float(gain.rate)
+    return params
+
+
 class _FMU:
     """One co-simulation instance of an FMU, with fast low-level calls."""
 
@@ -355,10 +397,6 @@ class TrialRunner:
             in_names = ["u_ff_pivot", "u_ff_motor", "theta1_ref", "theta2_ref",
                         "omega1_ref", "omega2_ref"]
             out_names += ["tau_pivot", "tau_motor"]
-            if not self.feedback.is_diagonal():
-                raise ValueError("the ClosedLoop FMU takes per-joint gains only (Kp_j, Kd_j "
-                                 "on joint j's own errors); use placement='master' for a "
-                                 "full gain matrix")
         else:
             in_names = ["tau_pivot", "tau_motor"]
         self.in_names, self.out_names = in_names, out_names
@@ -369,9 +407,7 @@ class TrialRunner:
         params = dict(self.parameters)
         params.update(zip(START_NAMES, self.x0))
         if self.in_fmu:
-            K, fb = self.feedback.K, self.feedback
-            params.update(Kp1=K[0, 0], Kp2=K[1, 1], Kd1=K[0, 2], Kd2=K[1, 3],
-                          gain_rate=fb.rate)
+            params.update(closed_loop_parameters(self.feedback, f.variables))
         self.param_names = list(params)
         self._param_vr = _vr_array(f.vr(self.param_names))
         self._param_val = (ctypes.c_double * len(params))(*params.values())

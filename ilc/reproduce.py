@@ -6,7 +6,9 @@ for 20 trials of ``T = 3 s`` at 1 ms communication steps, shows progress,
 and writes into the output folder the figures (like Figs. 4-15), the
 metrics (JSON) and ``report.md`` / ``report.html`` with Table 2 beside
 the paper's values.  With ``--extras`` it adds the paper's Step 1-3
-algorithm as written and the single-motor pendulum.
+algorithm as written and the single-motor pendulum, its LQR loop both
+sampled in the master (``dlqr``) and continuous inside the ClosedLoop FMU
+(``lqr``), with their gains, poles and errors per trial side by side.
 """
 
 import json
@@ -16,7 +18,7 @@ from pathlib import Path
 
 import numpy as np
 
-__all__ = ["reproduce", "verify_feedforward"]
+__all__ = ["reproduce", "verify_feedforward", "single_motor_loops"]
 
 PAPER_FIGURES = {"d-type": (4, 5, 6, 7), "pd-type": (8, 9, 10, 11),
                  "exp-d-type": (12, 13, 14, 15)}
@@ -66,7 +68,8 @@ def reproduce(out="out/reproduce", trials=20, horizon=3.0, step=1e-3, keys=None,
     verify : bool
         Re-simulate each last trial's feedforward at tolerance 1e-12.
     extras : bool
-        Also run the Step 1-3 algorithm as written and the single-motor case.
+        Also run the Step 1-3 algorithm as written and the single-motor case
+        (loop in the master and in the FMU).
     stream : file
 
     Returns
@@ -102,6 +105,10 @@ def reproduce(out="out/reproduce", trials=20, horizon=3.0, step=1e-3, keys=None,
         experiments["single-motor"] = (
             "Single motor: dlqr current-cycle loop in the master, FMU inertias 10 % off",
             single_motor_experiment("single-motor", **sm))
+        experiments["single-motor-fmu"] = (
+            "Single motor: continuous LQR current-cycle loop inside the ClosedLoop FMU, "
+            "FMU inertias 10 % off",
+            single_motor_experiment("single-motor-fmu", **sm))
 
     results, timings, verified, sections = {}, {}, {}, []
     total_sim = 0.0
@@ -163,11 +170,15 @@ def reproduce(out="out/reproduce", trials=20, horizon=3.0, step=1e-3, keys=None,
                           "yes" if s.get("reached") else "no"))
     time_rows = [(k, v["trials"], _g(v["step_loop_s"]), _g(v["wall_s"]))
                  for k, v in timings.items()]
+    loops = single_motor_loops({k: results[k] for k in ("single-motor", "single-motor-fmu")
+                                if k in results})
     n_paper = sum(results[k].run.completed for k in keys)
     summary = {"paper_trials": n_paper, "paper_step_loop_s": total_sim,
                "timings": timings, "verified_max_abs": verified,
                "scenarios": {k: r.summary for k, r in results.items()},
                "stopped": {k: r.run.stopped for k, r in results.items() if r.run.stopped}}
+    if loops:
+        summary["single_motor_loops"] = loops
     (out / "summary.json").write_text(json.dumps(summary, indent=2))
 
     intro = (
@@ -192,6 +203,26 @@ def reproduce(out="out/reproduce", trials=20, horizon=3.0, step=1e-3, keys=None,
           "vel < thr at", "target met"], conv_rows),
         ("Timings (s)", ["scenario", "trials", "stepping loop", "wall"], time_rows),
     ]
+    if loops:
+        keys_sm = list(loops)
+        tables.append((
+            "Single-motor stabiliser, LQR on [theta1, omega1] of the design model "
+            "(weights q on the states, r on the torque): tau_motor = Kp21 e1 + Kd21 e3; "
+            "closed-loop pendulum poles (rad/s; the held loop's as log(z)/h) on the "
+            "design model and on the FMU's mismatched one",
+            ["scenario", "loop", "q", "r", "Kp21", "Kd21", "poles design",
+             "poles FMU model"],
+            [(k, v["loop"], ", ".join(f"{w:g}" for w in v["q"]), v["r"], f"{v['Kp21']:.5g}",
+              f"{v['Kd21']:.4g}", _poles_text(v["poles_design"]),
+              _poles_text(v["poles_fmu_model"])) for k, v in loops.items()]))
+        n_rows = max(len(v["max_error1"]) for v in loops.values())
+        tables.append((
+            "Single motor, 10 % inertia mismatch: max |Error 1| (rad) and |Error 3| (rad/s) "
+            "per trial, dlqr loop sampled in the master vs continuous LQR in the ClosedLoop "
+            "FMU",
+            ["trial"] + [f"{k} {e}" for e in ("Error 1", "Error 3") for k in keys_sm],
+            [(i + 1, *[_g(_at(loops[k][f], i)) for f in ("max_error1", "max_error3")
+                       for k in keys_sm]) for i in range(n_rows)]))
     if interp_rows:
         tables.append((
             "What limits the achievable error: the stored torque's interpolation between "
@@ -224,6 +255,66 @@ def _g(v):
     return None if v is None else float(f"{v:.3g}")
 
 
+def _at(values, i):
+    return values[i] if i < len(values) else None
+
+
+def _pole_pairs(poles):
+    """Poles as JSON-ready ``[real, imag]`` pairs, sorted by real part."""
+    return [[float(p.real), float(p.imag)] for p in sorted(np.asarray(poles, complex),
+                                                           key=lambda p: (p.real, p.imag))]
+
+
+def _poles_text(pairs):
+    out = []
+    for re, im in pairs:
+        if im < 0 and [re, -im] in pairs:
+            continue                      # the conjugate is written as +-
+        out.append(f"{re:.4g}" if im == 0 else f"{re:.4g} ± {abs(im):.4g}j")
+    return ", ".join(out)
+
+
+def single_motor_loops(results):
+    """The single-motor stabilisers of some runs: gains, poles and errors per trial.
+
+    Parameters
+    ----------
+    results : dict
+        ``{key: ExperimentResult}`` of single-motor experiments.
+
+    Returns
+    -------
+    dict
+        Per key: ``loop`` (how it is designed and where it runs), the LQR
+        weights ``q``, ``r``, the gains ``Kp21``, ``Kd21``, ``poles_design``
+        and ``poles_fmu_model`` (closed-loop pendulum poles as ``[real,
+        imag]`` in rad/s; a loop held over the step as ``log(z) / h``),
+        ``max_error1``, ``max_error3`` (per trial), and ``first_below`` (first
+        trial with max |Error 1| below the threshold).
+    """
+    from .experiment import build_feedback
+    from .scenarios import single_motor_poles
+
+    out = {}
+    for key, res in results.items():
+        exp = res.experiment
+        design = exp.design_parameters()
+        gain = build_feedback(exp, design)
+        step = exp.step if exp.placement == "master" else None
+        e = [m["max_abs"] for m in res.per_trial]
+        out[key] = {
+            "loop": ("dlqr, sampled in the master" if step else
+                     "continuous lqr, inside the ClosedLoop FMU"),
+            "Kp21": float(gain.K[1, 0]), "Kd21": float(gain.K[1, 2]),
+            "q": list(map(float, exp.law.lqr_q)), "r": float(exp.law.lqr_r),
+            "poles_design": _pole_pairs(single_motor_poles(design, gain, step)),
+            "poles_fmu_model": _pole_pairs(single_motor_poles(exp.fmu_parameters(design),
+                                                              gain, step)),
+            "max_error1": [v[0] for v in e], "max_error3": [v[2] for v in e],
+            "first_below": res.summary.get("first_position_below")}
+    return out
+
+
 def add_parser(subparsers):
     p = subparsers.add_parser("reproduce", help="run the paper's three scenarios, write "
                               "figures and Table 2 in a report")
@@ -237,7 +328,8 @@ def add_parser(subparsers):
     p.add_argument("--no-verify", action="store_true",
                    help="skip re-simulating the learned inputs at tolerance 1e-12")
     p.add_argument("--extras", action="store_true",
-                   help="add the Step 1-3 algorithm as written and the single-motor case")
+                   help="add the Step 1-3 algorithm as written and the single-motor case "
+                   "(dlqr loop in the master, continuous LQR in the FMU)")
     p.set_defaults(func=_cmd)
 
 

@@ -118,8 +118,9 @@ def add_parser(subparsers):
                               "save traces, config and metrics")
     p.add_argument("--config", help="experiment file (TOML or JSON)")
     p.add_argument("--scenario", help="start from a named scenario: d-type, pd-type, "
-                   "exp-d-type, single-motor, single-motor-repeating, single-motor-varying, "
-                   "single-motor-previous")
+                   "exp-d-type, single-motor (dlqr loop in the master), single-motor-fmu "
+                   "(continuous LQR loop in the ClosedLoop FMU), single-motor-repeating, "
+                   "single-motor-varying, single-motor-previous")
     p.add_argument("--out", default="out/run", help="output folder (default out/run)")
     p.add_argument("--format", choices=("npz", "csv"), default="npz", help="trace format")
     p.add_argument("--quiet", action="store_true", help="no per-trial progress")
@@ -129,7 +130,9 @@ def add_parser(subparsers):
     g.add_argument("--trials", type=int)
     g.add_argument("--horizon", type=float, help="trial length T (s)")
     g.add_argument("--step", type=float, help="communication step h (s)")
-    g.add_argument("--placement", help="where the current-cycle feedback runs: fmu or master")
+    g.add_argument("--placement", help="where the current-cycle feedback runs: fmu "
+                   "(continuously in the ClosedLoop FMU; with --feedback lqr a continuous "
+                   "lqr design) or master (sampled; with lqr a dlqr design at the step)")
     g.add_argument("--fmu", help="FMU path (default: the built plant/ClosedLoop FMU)")
     g.add_argument("--tolerance", type=float, help="FMU integrator tolerance")
     g.add_argument("--interpolation", type=int, help="input polynomial order 0, 1 or 2")
@@ -140,7 +143,8 @@ def add_parser(subparsers):
     g.add_argument("--disturbance", help="pivot disturbance: none, repeating or varying")
     law = p.add_argument_group("law")
     law.add_argument("--law", help="current, previous, combined, paper-steps or none")
-    law.add_argument("--feedback", help="current-cycle feedback: pd, lqr or none")
+    law.add_argument("--feedback", help="current-cycle feedback: pd, lqr (single-motor "
+                     "stabiliser on theta1, omega1) or none")
     law.add_argument("--Kp", type=_gain_arg, help="feedback Kp: number, 'pivot,motor' or 2x2 JSON")
     law.add_argument("--Kd", type=_gain_arg, help="feedback Kd")
     law.add_argument("--n", "--rate", dest="rate", type=float,

@@ -19,11 +19,19 @@ stored input of the next trial is the applied torque the FMU reports.
 
 Single motor, the real pendulum: only ``tau_motor``; ``theta1`` tracks
 ``0.2 sin 3t`` with the wheel free; the stabilising current-cycle loop on
-``[theta1, omega1]`` is designed by ``dlqr`` on the upright linearisation
-(:func:`ilc.linearize.upright_model`) of the *design* model and sampled in
-the master; the FMU's inertias are 10 % off the design model.  Target:
-``|theta1 error| <= 1e-4 rad`` (and ``|omega1 error| <= 1e-3 rad/s``)
-within 10 trials.
+``[theta1, omega1]`` is an LQR design on the upright linearisation
+(:func:`ilc.linearize.upright_model`) of the *design* model; the FMU's
+inertias are 10 % off the design model.  Target: ``|theta1 error| <= 1e-4
+rad`` (and ``|omega1 error| <= 1e-3 rad/s``) within 10 trials.  Two
+placements of the loop:
+
+``single-motor`` (``placement="master"``)
+    ``dlqr`` on the zero-order-hold discretisation at the communication
+    step, sampled and held by the master (a digital controller).
+``single-motor-fmu`` (``placement="fmu"``)
+    Continuous ``lqr``, run inside the ClosedLoop FMU's integrator through
+    its cross-coupling gains ``Kp21``, ``Kd21`` (motor torque from the
+    pendulum's errors); the pivot torque input carries the disturbance.
 """
 
 import numpy as np
@@ -32,7 +40,8 @@ from .experiment import DisturbanceConfig, Experiment, LawConfig, ReferenceConfi
 
 __all__ = ["PAPER_SCENARIOS", "PAPER_TABLE2", "SINGLE_MOTOR", "paper_experiment",
            "single_motor_experiment", "reference", "initial_state", "disturbance_signal",
-           "single_motor_lqr", "scenario", "SCENARIOS"]
+           "single_motor_lqr", "single_motor_poles", "pendulum_model", "scenario",
+           "SCENARIOS"]
 
 #: Table 2 of the paper: max |Error 1..4| (rad, rad, rad/s, rad/s)
 PAPER_TABLE2 = {
@@ -52,8 +61,10 @@ PAPER_SCENARIOS = {
 
 #: single-motor configurations: key -> (title, overrides)
 SINGLE_MOTOR = {
-    "single-motor": ("Single motor: current-cycle ILC with a dlqr loop, 10 % inertia mismatch",
-                     {}),
+    "single-motor": ("Single motor: current-cycle ILC with a dlqr loop in the master, 10 % "
+                     "inertia mismatch", {}),
+    "single-motor-fmu": ("Single motor: current-cycle ILC with a continuous LQR loop inside "
+                         "the ClosedLoop FMU, 10 % inertia mismatch", dict(placement="fmu")),
     "single-motor-repeating": ("Single motor with a repeating pivot disturbance",
                                dict(disturbance=dict(kind="repeating"))),
     "single-motor-varying": ("Single motor with a pivot disturbance changing every trial",
@@ -185,30 +196,89 @@ def disturbance_signal(exp, t):
     return varying
 
 
-def single_motor_lqr(design, step, q=(1e4, 1.0), r=1e-2):
-    """Stabilising motor feedback on ``[theta1, omega1]`` by ``dlqr``.
+def single_motor_lqr(design, step=None, q=(1e4, 1.0), r=1e-2):
+    """Stabilising motor feedback on ``[theta1, omega1]`` by LQR.
 
-    The pendulum part (states ``theta1, omega1``) of the upright
-    linearisation with the motor as input, discretised with a zero-order
-    hold at ``step``; the wheel is left free (it is a cyclic coordinate).
+    Designed on the pendulum part (states ``theta1, omega1``) of the
+    upright linearisation (:func:`ilc.linearize.upright_model`) of the
+    design model with the motor as input; the wheel is left free (it is a
+    cyclic coordinate).  Minimises ``int (e' Q e + r u^2) dt`` (``lqr``) or
+    its sum over the samples (``dlqr``), ``Q = diag(q)``.
+
+    Parameters
+    ----------
+    design : dict
+        Design-model parameters.
+    step : float or None
+        Sampling period of the loop.  A float: ``dlqr`` on the zero-order-hold
+        discretisation at ``step`` (the digital loop in the master,
+        ``placement="master"``); None: continuous ``lqr`` (the loop runs
+        continuously inside the ClosedLoop FMU, ``placement="fmu"``).
+    q : (float, float)
+        State weights on ``[theta1, omega1]``.
+    r : float
+        Motor torque weight.
 
     Returns
     -------
     Gain
-        ``tau_motor = K (x_ref - x)`` with ``K`` on ``[e1, e3]``; the pivot row is zero.
+        ``tau_motor = K (x_ref - x)`` with ``K`` on ``[e1, e3]`` (the
+        ClosedLoop FMU's ``Kp21``, ``Kd21``); the pivot row is zero.
     """
     import control
 
     from .laws import Gain
-    from .linearize import upright_model
 
-    sys = upright_model(design, actuation="motor")
-    idx = [0, 2]
-    A = np.asarray(sys.A)[np.ix_(idx, idx)]
-    B = np.asarray(sys.B)[idx, :]
-    dsys = control.c2d(control.ss(A, B, np.eye(2), 0), step, method="zoh")
-    K, _, _ = control.dlqr(dsys.A, dsys.B, np.diag(np.asarray(q, float)), np.atleast_2d(r))
+    A, B = pendulum_model(design)
+    Q, R = np.diag(np.asarray(q, float)), np.atleast_2d(float(r))
+    if step is None:
+        K, _, _ = control.lqr(A, B, Q, R)
+    else:
+        dsys = control.c2d(control.ss(A, B, np.eye(2), 0), step, method="zoh")
+        K, _, _ = control.dlqr(dsys.A, dsys.B, Q, R)
     K = np.asarray(K).reshape(-1)
     gain = np.zeros((2, 4))
     gain[1, 0], gain[1, 2] = K
     return Gain(gain)
+
+
+def pendulum_model(params):
+    """``(A, B)`` of the pendulum states ``[theta1, omega1]`` from ``tau_motor``.
+
+    The ``theta1, omega1`` block of the upright linearisation with the motor
+    as the only input (the wheel angle and speed do not act on the pendulum).
+    """
+    from .linearize import upright_model
+
+    sys = upright_model(params, actuation="motor")
+    idx = [0, 2]
+    return np.asarray(sys.A)[np.ix_(idx, idx)], np.asarray(sys.B)[idx, :]
+
+
+def single_motor_poles(params, gain, step=None):
+    """Closed-loop poles of the pendulum under the single-motor stabiliser.
+
+    Parameters
+    ----------
+    params : dict
+        Plant parameters (the design model, or the FMU's mismatched ones).
+    gain : Gain
+        The stabiliser (:func:`single_motor_lqr`).
+    step : float or None
+        None: the continuous loop's poles ``eig(A - B K)`` (rad/s); a float:
+        the loop held over ``step`` (zero-order hold), given as the
+        equivalent continuous poles ``log(z) / step``.
+
+    Returns
+    -------
+    ndarray, shape (2,)
+    """
+    import control
+
+    A, B = pendulum_model(params)
+    K = gain.K[1:, [0, 2]]
+    if step is None:
+        return np.linalg.eigvals(A - B @ K)
+    dsys = control.c2d(control.ss(A, B, np.eye(2), 0), step, method="zoh")
+    z = np.linalg.eigvals(np.asarray(dsys.A) - np.asarray(dsys.B) @ K)
+    return np.log(z.astype(complex)) / step

@@ -56,6 +56,29 @@ def test_closed_loop_reports_applied_torque(short_d):
     np.testing.assert_allclose(rec.u_fb, 400.0 * rec.error[:, 2:], rtol=1e-9, atol=1e-12)
 
 
+def test_closed_loop_applies_the_full_gain_matrix(short_d):
+    # every entry of a 2x4 K reaches its own FMU parameter (diagonal and cross gains):
+    # tau = u_ff + exp(n t) K e at every node; the cross terms are too big to hide
+    from ilc.laws import Gain
+
+    K = np.array([[60.0, 7.0, 400.0, -30.0], [-5.0, 80.0, 20.0, 300.0]])
+    fb = Gain(K, rate=0.3)
+    t = short_d.time_grid()
+    y_ref = reference(short_d, t)
+    u = np.column_stack([np.sin(2 * t), -0.5 * t])
+    with TrialRunner(fmu_path(CLOSED_LOOP), t, y_ref[0] + [0.01, -0.02, 0.05, 0.1],
+                     feedback=fb, placement="fmu") as runner:
+        rec = runner.run_trial(u, y_ref)
+        read = dict(zip(runner.param_names, runner.fmu.fmu.getReal(runner.fmu.vr(
+            runner.param_names))))
+    assert read["Kp12"] == 7.0 and read["Kd12"] == -30.0
+    assert read["Kp21"] == -5.0 and read["Kd21"] == 20.0 and read["gain_rate"] == 0.3
+    expected = np.exp(0.3 * t)[:, None] * (rec.error @ K.T)
+    np.testing.assert_allclose(rec.u_fb, expected, rtol=1e-9, atol=1e-10)
+    diagonal = np.exp(0.3 * t)[:, None] * (rec.error @ (K * [[1, 0, 1, 0], [0, 1, 0, 1]]).T)
+    assert np.max(np.abs(rec.u_fb - diagonal)) > 1e-3
+
+
 def test_input_derivatives_reach_the_plant():
     # open-loop plant over 0.2 s with smooth torques: the quadratic input
     # polynomial tracks the exact input far better than a hold
@@ -105,7 +128,7 @@ def test_experiment_validation_names_the_field():
              ({"law": {"q_cutoff": -3}}, "law.q_cutoff"),
              ({"configuration": "single-motor", "reference": {"kind": "sine"},
                "law": {"Kd": 400}}, "law.Kd"),
-             ({"law": {"Kp": [[0, 1], [1, 0]]}}, "law.Kp")]
+             ({"law": {"Kp": [1, 2, 3]}}, "law.Kp")]
     for data, field in cases:
         with pytest.raises(ValueError, match=field.replace(".", r"\.")):
             Experiment.from_dict(data)
