@@ -423,7 +423,7 @@ def analyze(experiments=None, out="out/analyze", run=True, trials=None, horizon=
                                ex.step, ex.horizon, interpolation=ex.interpolation,
                                timings=timings)
             result["laws"].append({"key": f"{key} (motor only)", "reading": "motor",
-                                   "law": f"current-cycle, paper gains on tau_motor only",
+                                   "law": "current-cycle, paper gains on tau_motor only",
                                    "conditions": c})
     result["timings"] = timings
     write_report(result, out)

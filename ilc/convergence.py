@@ -237,7 +237,7 @@ def critical_step(sys, gain, horizon=0.0, actuation=None, h_max=1.0, margin=None
     -------
     float
     """
-    A, B = np.asarray(sys.A, float), np.asarray(sys.B, float)
+    B = np.asarray(sys.B, float)
     actuation = _default_actuation(B, actuation)
     K, rate = _act_gain(gain, actuation)
     K = K * max(1.0, float(np.exp(rate * horizon)))

@@ -643,8 +643,9 @@ class TrialModel:
     substeps : int
         Sub-steps per step for the continuous exponential gain, frozen at
         each sub-step's end (exact in the stiff limit, where the fast
-        velocity loop is in quasi-steady state: about 1e-5 relative for
-        the paper's gains at h = 1 ms).
+        velocity loop is in quasi-steady state: the error is first order in
+        the sub-step, a few 1e-6 relative for the paper's gains at h = 1 ms
+        with the default 8).
 
     Attributes
     ----------
@@ -654,7 +655,7 @@ class TrialModel:
     """
 
     def __init__(self, sys, h, n_steps, feedback=None, placement="fmu", interpolation=0,
-                 actuation=None, substeps=2):
+                 actuation=None, substeps=8):
         A = np.asarray(sys.A, dtype=float)
         B = np.asarray(sys.B, dtype=float)
         if A.shape != (4, 4):

@@ -22,7 +22,7 @@ import numpy as np
 from scipy.sparse.linalg import LinearOperator, cg
 
 from .laws import N_INPUTS, LearningLaw
-from .lifted import TrialModel, identity, lanczos_norm
+from .lifted import TrialModel, lanczos_norm
 
 __all__ = ["NormOptimal", "RiccatiSolver"]
 

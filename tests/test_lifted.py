@@ -5,8 +5,6 @@ import pytest
 import scipy.linalg as sla
 from scipy.integrate import solve_ivp
 
-import control
-
 from ilc import lifted as lf
 from ilc.laws import PD
 from ilc.linearize import upright_model
