@@ -502,7 +502,12 @@ def _figures(result, out):
             pred = [r["norms"][i] * r["predicted"][i] for i in range(len(r["predicted"]))]
             axes[0].semilogy(k[1:], pred, "x", color=line.get_color(), ms=5)
             if r.get("bound") is not None and r["bound"] < 10:
-                env = r["norms"][0] * r["bound"] ** (k - 1.0)
+                if r.get("z_norms"):   # the lifted bound is on the learned signal z
+                    axes[0].semilogy(k, r["z_norms"], "-", lw=0.8, color=line.get_color(),
+                                     label=f"{e['key']}: ||z_k||")
+                    env = r["z_norms"][0] * r["bound"] ** (k - 1.0)
+                else:
+                    env = r["norms"][0] * r["bound"] ** (k - 1.0)
                 axes[0].semilogy(k, env, ":", color=line.get_color())
             axes[1].semilogy(k[1:], r["measured"], "o-", ms=3, color=line.get_color(),
                              label=f"{e['key']} measured")
