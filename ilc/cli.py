@@ -1,4 +1,4 @@
-"""Command line entry point ``ilc``.
+"""ilc: iterative learning control of the inertia wheel inverted pendulum FMU.
 
 Each sub-command lives in its own module, which defines
 ``add_parser(subparsers)`` and sets ``func`` on its parser.
