@@ -113,7 +113,21 @@ def lifted_matrix(sysd, n):
     return _toeplitz_dense(markov_parameters(sysd, n))
 
 
-class BlockToeplitz(LinearOperator):
+class _MatmatOperator(LinearOperator):
+    """A LinearOperator defined by ``_matmat`` and ``_rmatmat`` (block products);
+    vectors go through them as one-column blocks."""
+
+    def _matvec(self, x):
+        return self._matmat(np.reshape(x, (-1, 1))).ravel()
+
+    def _rmatvec(self, x):
+        return self._rmatmat(np.reshape(x, (-1, 1))).ravel()
+
+    def _adjoint(self):
+        return _Adjoint(self)
+
+
+class BlockToeplitz(_MatmatOperator):
     """Block lower-triangular Toeplitz operator applied by FFT convolution.
 
     Parameters
@@ -162,14 +176,6 @@ class BlockToeplitz(LinearOperator):
         Y = self._conv(np.swapaxes(self._Mf, 1, 2), Z, self.m)[::-1]
         return Y.reshape(self.n * self.m, r)
 
-    def _matvec(self, x):
-        return self._matmat(np.reshape(x, (-1, 1))).ravel()
-
-    def _rmatvec(self, x):
-        return self._rmatmat(np.reshape(x, (-1, 1))).ravel()
-
-    def _adjoint(self):
-        return _Adjoint(self)
 
     def todense(self):
         """The dense matrix (small sizes only)."""
@@ -197,7 +203,7 @@ class _Adjoint(LinearOperator):
         return self.op
 
 
-class BlockDiagonal(LinearOperator):
+class BlockDiagonal(_MatmatOperator):
     """Block-diagonal operator ``diag(L_0, .., L_{n-1})`` (time-varying gain).
 
     Parameters
@@ -224,14 +230,6 @@ class BlockDiagonal(LinearOperator):
         Y = np.einsum("nab,nar->nbr", self.blocks, np.asarray(X).reshape(self.n, self.a, r))
         return Y.reshape(self.n * self.b, r)
 
-    def _matvec(self, x):
-        return self._matmat(np.reshape(x, (-1, 1))).ravel()
-
-    def _rmatvec(self, x):
-        return self._rmatmat(np.reshape(x, (-1, 1))).ravel()
-
-    def _adjoint(self):
-        return _Adjoint(self)
 
     def todense(self):
         return sla.block_diag(*self.blocks)
@@ -260,7 +258,7 @@ class _Identity(LinearOperator):
         return self
 
 
-class FeedbackInverse(LinearOperator):
+class FeedbackInverse(_MatmatOperator):
     """``(I + P L)^-1`` by chunked block forward substitution.
 
     ``P`` is the shift-convention lifted matrix of a discrete model and
@@ -356,15 +354,6 @@ class FeedbackInverse(LinearOperator):
             mu = self._Ab.T @ mu + self._O.T @ Z[c]
         return Z.reshape(-1, r)[:self.n * self.p]
 
-    def _matvec(self, x):
-        return self._matmat(np.reshape(x, (-1, 1))).ravel()
-
-    def _rmatvec(self, x):
-        return self._rmatmat(np.reshape(x, (-1, 1))).ravel()
-
-    def _adjoint(self):
-        return _Adjoint(self)
-
 
 def _shifted_markov(A, B, Cs, b):
     """``Cs A^(k-1) B`` for k = 1..b-1 (blocks below the diagonal)."""
@@ -376,7 +365,7 @@ def _shifted_markov(A, B, Cs, b):
     return out
 
 
-class LTVSystem(LinearOperator):
+class LTVSystem(_MatmatOperator):
     """Lifted operator of a time-varying discrete model (shift convention).
 
     ``x_{i+1} = A_i x_i + B_i u_i``, ``z_i = C_{i+1} x_{i+1}`` with
@@ -421,15 +410,6 @@ class LTVSystem(LinearOperator):
             U[i] = self.B[i].T @ lam
             lam = self.A[i].T @ lam
         return U.reshape(-1, r)
-
-    def _matvec(self, x):
-        return self._matmat(np.reshape(x, (-1, 1))).ravel()
-
-    def _rmatvec(self, x):
-        return self._rmatmat(np.reshape(x, (-1, 1))).ravel()
-
-    def _adjoint(self):
-        return _Adjoint(self)
 
 
 def dense(op):
@@ -875,7 +855,7 @@ class StateSpaceStack:
         return _StackOperator(self)
 
 
-class _StackOperator(LinearOperator):
+class _StackOperator(_MatmatOperator):
     def __init__(self, stack):
         self.s = stack
         p, m = stack.D.shape[1:]
@@ -906,15 +886,6 @@ class _StackOperator(LinearOperator):
             W[k] = B.T @ lam + D.T @ Z[k]
             lam = A.T @ lam + C.T @ Z[k]
         return W.reshape(-1, r)
-
-    def _matvec(self, x):
-        return self._matmat(np.reshape(x, (-1, 1))).ravel()
-
-    def _rmatvec(self, x):
-        return self._rmatmat(np.reshape(x, (-1, 1))).ravel()
-
-    def _adjoint(self):
-        return _Adjoint(self)
 
 
 def lanczos_norm(op, steps=30, seed=0):
