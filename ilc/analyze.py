@@ -38,16 +38,10 @@ def _cmd(args):
     overrides = {k: getattr(args, k) for k in ("trials", "horizon", "step")}
     experiments = None
     if args.config or args.scenario or args.interpolation is not None or args.placement:
-        from .experiment import load_experiment
-        from .scenarios import scenario
+        from .run import base_experiment
 
-        if args.config and args.scenario:
-            raise ValueError("give either --config or --scenario, not both")
-        if args.config:
-            exp = load_experiment(args.config)
-        elif args.scenario:
-            exp = scenario(args.scenario)
-        else:
+        exp = base_experiment(args.config, args.scenario)
+        if exp is None:
             raise ValueError("--interpolation/--placement need --config or --scenario")
         changes = {k: v for k, v in overrides.items() if v is not None}
         for k in ("interpolation", "placement"):

@@ -56,19 +56,25 @@ TOP_OPTIONS = ("name", "configuration", "trials", "horizon", "step", "placement"
                "tolerance", "interpolation", "torque_limit", "mismatch")
 
 
-def experiment_from_args(args):
-    """The :class:`~ilc.experiment.Experiment` described by parsed options."""
-    from .experiment import Experiment, load_experiment
+def base_experiment(config=None, scenario_name=None):
+    """The experiment of a ``--config`` file or a ``--scenario`` name (None if neither)."""
+    from .experiment import load_experiment
     from .scenarios import scenario
 
-    if args.config and args.scenario:
+    if config and scenario_name:
         raise ValueError("give either --config or --scenario, not both")
-    if args.config:
-        exp = load_experiment(args.config)
-    elif args.scenario:
-        exp = scenario(args.scenario)
-    else:
-        exp = Experiment()
+    if config:
+        return load_experiment(config)
+    if scenario_name:
+        return scenario(scenario_name)
+    return None
+
+
+def experiment_from_args(args):
+    """The :class:`~ilc.experiment.Experiment` described by parsed options."""
+    from .experiment import Experiment
+
+    exp = base_experiment(args.config, args.scenario) or Experiment()
     changes = {k: getattr(args, k) for k in TOP_OPTIONS if getattr(args, k) is not None}
     law = {field: getattr(args, opt) for opt, field in LAW_OPTIONS.items()
            if getattr(args, opt) is not None}

@@ -348,32 +348,34 @@ fmi2Status fmi2SetInteger(fmi2Component c, const fmi2ValueReference vr[], size_t
 }
 
 /* this FMU has no Boolean or String variables: any value reference is unknown */
+static fmi2Status no_such_variables(ModelInstance *inst, const char *fn, const fmi2ValueReference vr[],
+                                    size_t nvr) {
+    if (nvr > 0) return fail(inst, fn, "unknown value reference %u", vr ? vr[0] : 0u);
+    return fmi2OK;
+}
+
 fmi2Status fmi2GetBoolean(fmi2Component c, const fmi2ValueReference vr[], size_t nvr, fmi2Boolean value[]) {
     BEGIN("fmi2GetBoolean", MASK_GET_VALUES);
     (void)value;
-    if (nvr > 0) return fail(inst, "fmi2GetBoolean", "unknown value reference %u", vr ? vr[0] : 0u);
-    return fmi2OK;
+    return no_such_variables(inst, "fmi2GetBoolean", vr, nvr);
 }
 
 fmi2Status fmi2SetBoolean(fmi2Component c, const fmi2ValueReference vr[], size_t nvr, const fmi2Boolean value[]) {
     BEGIN("fmi2SetBoolean", MASK_SET_VALUES);
     (void)value;
-    if (nvr > 0) return fail(inst, "fmi2SetBoolean", "unknown value reference %u", vr ? vr[0] : 0u);
-    return fmi2OK;
+    return no_such_variables(inst, "fmi2SetBoolean", vr, nvr);
 }
 
 fmi2Status fmi2GetString(fmi2Component c, const fmi2ValueReference vr[], size_t nvr, fmi2String value[]) {
     BEGIN("fmi2GetString", MASK_GET_VALUES);
     (void)value;
-    if (nvr > 0) return fail(inst, "fmi2GetString", "unknown value reference %u", vr ? vr[0] : 0u);
-    return fmi2OK;
+    return no_such_variables(inst, "fmi2GetString", vr, nvr);
 }
 
 fmi2Status fmi2SetString(fmi2Component c, const fmi2ValueReference vr[], size_t nvr, const fmi2String value[]) {
     BEGIN("fmi2SetString", MASK_SET_VALUES);
     (void)value;
-    if (nvr > 0) return fail(inst, "fmi2SetString", "unknown value reference %u", vr ? vr[0] : 0u);
-    return fmi2OK;
+    return no_such_variables(inst, "fmi2SetString", vr, nvr);
 }
 
 /* ------------------------------------------------------------ FMU state */
