@@ -126,8 +126,12 @@ def main(argv=None):
                   f"{d_mb:7.1f}   {rel:9.2e}", flush=True)
     worst_t = max(r[2] for r in rows)
     worst_mb = max(r[3] for r in rows)
-    print(f"structured: slowest norm {worst_t:.2f} s, largest peak {worst_mb:.1f} MB "
+    print(f"structured: slowest norm {worst_t:.2f} s, all {len(rows)} norms "
+          f"{sum(r[2] for r in rows):.2f} s, largest peak {worst_mb:.1f} MB "
           f"(numpy allocations); process peak RSS {rss_mb():.0f} MB")
+    if not args.skip_dense:
+        print(f"dense: all {len(rows)} norms {sum(r[5] for r in rows):.1f} s; "
+              f"speed-up {sum(r[5] for r in rows) / sum(r[2] for r in rows):.0f}x")
     if not args.skip_dense:
         print(f"largest relative difference structured vs dense: {max(r[7] for r in rows):.2e}")
     return 0
