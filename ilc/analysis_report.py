@@ -56,11 +56,15 @@ def default_experiments(trials=None, horizon=None, step=None):
     out = []
     for key in ("d-type", "pd-type", "exp-d-type"):
         out.append((key, paper_experiment(key, **changes), None))
-    no = paper_experiment("pd-type", **changes).replace(name="norm-optimal", interpolation=0)
+    no = paper_experiment("pd-type", **changes).replace(name="norm-optimal")
     out.append(("norm-optimal", no, _norm_optimal_factory))
     for key in ("single-motor", "single-motor-previous"):
         out.append((key, single_motor_experiment(key, **changes), None))
     return out
+
+
+# Lanczos steps for the norm-optimal law's operators (each product is a PCG solve)
+NORM_OPTIMAL_LANCZOS_STEPS = 10
 
 
 def _norm_optimal_factory(exp, design):
@@ -378,16 +382,19 @@ def analyze(experiments=None, out="out/analyze", run=True, trials=None, horizon=
         model = trial_model(exp, design, law.feedback)
         timings[f"{key}: trial model"] = time.perf_counter() - t1
         t1 = time.perf_counter()
+        # a norm-optimal map costs an inner PCG solve per product: fewer Lanczos
+        # steps (its dominant eigenvalue converges within ~10 here)
+        steps = NORM_OPTIMAL_LANCZOS_STEPS if hasattr(law, "predicted_rate") else 30
         try:
             E, space = cv.iteration_operator(model, law, exp.error_channels)
             entry["implemented"] = {"space": space,
-                                    "norm_lower_bound": lf.lanczos_norm(E, 30)}
+                                    "norm_lower_bound": lf.lanczos_norm(E, steps)}
         except ValueError as exc:
             entry["implemented"] = {"error": str(exc)}
         timings[f"{key}: ||E|| of the implemented map (Lanczos)"] = time.perf_counter() - t1
         if hasattr(law, "predicted_rate"):
             t1 = time.perf_counter()
-            entry["norm_optimal"] = {"predicted_input_rate": law.predicted_rate(),
+            entry["norm_optimal"] = {"predicted_input_rate": law.predicted_rate(steps),
                                      "bound_Q_norm": 1.0}
             timings[f"{key}: norm-optimal predicted rate"] = time.perf_counter() - t1
         if run:
