@@ -22,6 +22,7 @@ sizes and for checking.
 
 import numpy as np
 import scipy.linalg as sla
+from scipy.linalg.lapack import dgetrs as _getrs
 from scipy.fft import irfft, next_fast_len, rfft
 from scipy.sparse.linalg import LinearOperator, aslinearoperator, eigsh
 
@@ -318,11 +319,11 @@ class FeedbackInverse(_MatmatOperator):
         self._R = R.reshape(nx, b * m)
         Pb = _toeplitz_dense(mk)
         self._L = gains.reshape(nc, b, m, p)
-        self._lu = []
-        eye = np.eye(b * p)
-        for c in range(nc):
-            Lc = sla.block_diag(*self._L[c])
-            self._lu.append(sla.lu_factor(eye + Pb @ Lc))
+        # I + Pb diag(L_c) for every chunk at once: column block k of Pb times L_k
+        M = np.einsum("ikm,ckmp->cikp", Pb.reshape(b * p, b, m), self._L)
+        M = M.reshape(nc, b * p, b * p)
+        M[:, np.arange(b * p), np.arange(b * p)] += 1.0
+        self._lu = [sla.lu_factor(Mc, check_finite=False) for Mc in M]
         super().__init__(dtype=np.float64, shape=(n * p, n * p))
 
     def _pad(self, X, width):
@@ -337,7 +338,8 @@ class FeedbackInverse(_MatmatOperator):
         W = np.empty_like(E)
         x = np.zeros((self._Ab.shape[0], r))
         for c in range(self.nc):
-            W[c] = sla.lu_solve(self._lu[c], E[c] - self._O @ x)
+            lu, piv = self._lu[c]
+            W[c] = _getrs(lu, piv, E[c] - self._O @ x)[0]
             V = np.einsum("kmp,kpr->kmr", self._L[c], W[c].reshape(self.b, self.p, r))
             x = self._Ab @ x + self._R @ V.reshape(self.b * self.m, r)
         return W.reshape(-1, r)[:self.n * self.p]
@@ -350,7 +352,8 @@ class FeedbackInverse(_MatmatOperator):
         for c in range(self.nc - 1, -1, -1):
             g = (self._R.T @ mu).reshape(self.b, self.m, r)
             rhs = F[c] - np.einsum("kmp,kmr->kpr", self._L[c], g).reshape(self.b * self.p, r)
-            Z[c] = sla.lu_solve(self._lu[c], rhs, trans=1)
+            lu, piv = self._lu[c]
+            Z[c] = _getrs(lu, piv, rhs, trans=1)[0]
             mu = self._Ab.T @ mu + self._O.T @ Z[c]
         return Z.reshape(-1, r)[:self.n * self.p]
 
@@ -813,7 +816,69 @@ class StateSpaceStack:
         and ``S = A'X B + C'D`` (``X = X_{k+1}``, ``X_N = 0``); the norm is
         below ``gamma`` iff every ``R_k`` is positive definite.
         """
-        g2 = np.asarray(gammas, dtype=float) ** 2
+        g2 = np.asarray(gammas, dtype=float).ravel() ** 2
+        ng = g2.size
+        nx, m = self.B.shape[1:]
+        if m > 2:
+            return self._bounded_many_general(g2)
+        # One product pair per step: with AB = [A B] and the constant
+        # K = [[C'C, C'D], [D'C, D'D - g^2 I]],
+        #   Z = AB' X AB + K = [[Q, S], [S', -R]],
+        # Q = A'XA + C'C, and X_k = Q + S R^-1 S' (R of order m <= 2 by its
+        # adjugate).  Batched over the gammas, stacked over time for LTV.
+        AB = np.concatenate([np.broadcast_to(self.A, (max(self.A.shape[0], self.B.shape[0]),)
+                                             + self.A.shape[1:]),
+                             np.broadcast_to(self.B, (max(self.A.shape[0], self.B.shape[0]),)
+                                             + self.B.shape[1:])], axis=2)
+        CD = np.concatenate([np.broadcast_to(self.C, (max(self.C.shape[0], self.D.shape[0]),)
+                                             + self.C.shape[1:]),
+                             np.broadcast_to(self.D, (max(self.C.shape[0], self.D.shape[0]),)
+                                             + self.D.shape[1:])], axis=2)
+        ABt = np.ascontiguousarray(np.swapaxes(AB, 1, 2))
+        AB = np.ascontiguousarray(AB)
+        K = np.einsum("kpa,kpb->kab", CD, CD)
+        G2 = np.zeros((ng, nx + m, nx + m))
+        G2[:, np.arange(nx, nx + m), np.arange(nx, nx + m)] = g2[:, None]
+        lti_ab, lti_k = AB.shape[0] == 1, K.shape[0] == 1
+        Kg = K[0] - G2 if lti_k else None
+        N = self.n
+        na = np.empty((N, ng))
+        det = np.empty((N, ng))
+        J = np.array([[1.0, -1.0], [-1.0, 1.0]])
+        X = np.zeros((ng, nx, nx))
+        ok = np.ones(ng, dtype=bool)
+        with np.errstate(all="ignore"):
+            for k in range(N - 1, -1, -1):
+                ia = 0 if lti_ab else k
+                Z = ABt[ia] @ (X @ AB[ia])
+                if lti_k:
+                    Z += Kg
+                else:
+                    Z += K[k]
+                    Z -= G2
+                Nm = Z[:, nx:, nx:]          # -R
+                S = Z[:, :nx, nx:]
+                St = Z[:, nx:, :nx]
+                if m == 1:
+                    r = Nm[:, 0, 0]
+                    na[k] = r
+                    det[k] = 1.0
+                    X = Z[:, :nx, :nx] - (S @ St) / r[:, None, None]
+                else:
+                    a_, b_, d_ = Nm[:, 0, 0], Nm[:, 0, 1], Nm[:, 1, 1]
+                    na[k] = a_
+                    dk = det[k]
+                    np.multiply(a_, d_, out=dk)
+                    dk -= b_ * b_
+                    adj = Nm[:, ::-1, ::-1] * J      # adj(-R); R^-1 = -adj / det
+                    X = Z[:, :nx, :nx] - ((S @ adj) @ St) / dk[:, None, None]
+                if k % 128 == 0:
+                    ok = np.all((na[k:] < 0) & (det[k:] > 0), axis=0)
+                    if not ok.any():
+                        return ok
+        return ok
+
+    def _bounded_many_general(self, g2):
         ng = g2.size
         nx = self.A.shape[1]
         X = np.zeros((ng, nx, nx))
@@ -829,25 +894,13 @@ class StateSpaceStack:
                 XB = X @ B
                 R = base - B.T @ XB
                 S = At @ XB + CtD
-                if m == 1:
-                    r = R[:, 0, 0]
-                    ok &= r > 0
-                    Ri = (1.0 / np.where(ok, r, 1.0))[:, None, None]
-                elif m == 2:
-                    a, b, d = R[:, 0, 0], R[:, 0, 1], R[:, 1, 1]
-                    det = a * d - b * b
-                    ok &= (a > 0) & (det > 0)
-                    det = np.where(ok, det, 1.0)
-                    Ri = np.empty_like(R)
-                    Ri[:, 0, 0], Ri[:, 1, 1] = d / det, a / det
-                    Ri[:, 0, 1] = Ri[:, 1, 0] = -b / det
-                else:
-                    ok &= np.all(np.linalg.eigvalsh(R) > 0, axis=1)
-                    R[~ok] = np.eye(m)
-                    Ri = np.linalg.inv(R)
+                ok &= np.all(np.linalg.eigvalsh(R) > 0, axis=1)
+                R[~ok] = np.eye(m)
+                Ri = np.linalg.inv(R)
                 if not ok.any():
                     return ok
                 X = At @ X @ A + CtC + S @ Ri @ np.swapaxes(S, 1, 2)
+                X[~ok] = 0.0     # failed values: keep the recursion finite
         return ok
 
     def operator(self):
@@ -914,7 +967,7 @@ def lanczos_norm(op, steps=30, seed=0):
     return float(np.sqrt(max(theta, 0.0)))
 
 
-def stack_norm(stack, op=None, rtol=1e-8, lanczos_steps=30):
+def stack_norm(stack, op=None, rtol=1e-8, lanczos_steps=30, npoints=48):
     """Exact 2-norm of a causal lifted operator (:class:`StateSpaceStack`).
 
     A Lanczos lower bound brackets the norm; the finite-horizon
@@ -931,23 +984,42 @@ def stack_norm(stack, op=None, rtol=1e-8, lanczos_steps=30):
         recursion :meth:`StateSpaceStack.operator` otherwise.
     rtol : float
         Relative width of the final bracket; the upper end is returned.
+    lanczos_steps : int
+        Lanczos steps for the first estimate (it only places the first grid).
+    npoints : int
+        Test values per Riccati sweep (all tested in one backward pass).
 
     Returns
     -------
     float
     """
     op = stack.operator() if op is None else op
-    lo = lanczos_norm(op, lanczos_steps)
+    theta = lanczos_norm(op, lanczos_steps)
     d = max(float(np.linalg.norm(D, 2)) for D in stack.D)
-    lo = max(lo, d, 1e-300) * (1.0 - 1e-12)   # a lower bound up to round-off
-    hi = lo * 1.002
-    while hi - lo > rtol * hi:
-        grid = np.geomspace(lo, hi, 65)[1:]
+    theta = max(theta, d, 1e-300)
+    # Every test below is the exact Riccati test; the Lanczos value only places
+    # the first grid: its own point (slightly lowered for round-off, normally
+    # a lower bound, which the test confirms), then offsets growing
+    # geometrically from rtol / 2 to 2e-3 -- one sweep when Lanczos has
+    # converged, a bracket a few 1e-5 wide otherwise.
+    lo = hi = None        # verified: ||T|| >= lo, ||T|| < hi
+    base = theta * (1.0 - 1e-12)
+    grid = base * (1.0 + np.concatenate([[0.0], np.geomspace(0.5 * rtol, 2e-3, npoints - 1)]))
+    while True:
         ok = stack.bounded_many(grid)
         if not ok.any():
-            lo, hi = hi, hi * 4.0
-            continue
-        i = int(np.argmax(ok))
-        hi = float(grid[i])
-        lo = float(grid[i - 1]) if i > 0 else lo
-    return hi
+            lo = float(grid[-1])
+            if hi is None:
+                grid = np.geomspace(lo, 4.0 * lo, npoints + 1)[1:]
+                continue
+        else:
+            i = int(np.argmax(ok))
+            hi = float(grid[i])
+            if i > 0:
+                lo = float(grid[i - 1])
+            elif lo is None:         # even the first point bounds the norm: step down
+                grid = np.geomspace(hi * (1.0 - 2e-3), hi, npoints + 1)[:-1]
+                continue
+        if hi - lo <= max(rtol, 8 * np.finfo(float).eps) * hi:
+            return hi
+        grid = np.geomspace(lo, hi, npoints + 2)[1:-1]

@@ -129,3 +129,25 @@ def test_trial_model_refuses_unactuated_feedback():
     sys = upright_model(TABLE1, actuation="motor")
     with pytest.raises(ValueError, match="not actuated"):
         lf.TrialModel(sys, 0.01, 10, PD(1.0, 1.0), "master")
+
+
+@pytest.mark.parametrize("m", [1, 2, 3])
+def test_stack_norm_any_start_and_width(m):
+    # random time-varying stack: the fast Riccati sweep (m <= 2) against the
+    # general one, and the exact bracket from a too-low or too-high start
+    n, nx = 40, 3
+    rng = np.random.default_rng(m)
+    st = lf.StateSpaceStack(0.5 * rng.standard_normal((n, nx, nx)), rng.standard_normal((n, nx, m)),
+                            rng.standard_normal((n, m, nx)), rng.standard_normal((n, m, m)), n)
+    M = lf.dense(st.operator())
+    d = np.linalg.norm(M, 2)
+    grid = d * np.array([0.5, 0.99, 0.999999, 1.000001, 1.01, 2.0])
+    expected = grid > d
+    assert np.array_equal(st.bounded_many(grid), expected)
+    assert np.array_equal(st._bounded_many_general(grid ** 2), expected)
+    op = st.operator()
+    for scale in (1.0, 1e-3, 1.5, 50.0):   # Lanczos start below / above the norm
+        start = lf.aslinearoperator(op) * scale
+        assert lf.stack_norm(st, start) == pytest.approx(d, rel=1e-7)
+        assert lf.stack_norm(st, start) >= d * (1 - 1e-12)
+    assert lf.stack_norm(st, op, lanczos_steps=1) == pytest.approx(d, rel=1e-7)
