@@ -339,8 +339,8 @@ class Experiment:
         except ValueError as exc:
             raise ValueError(f"horizon/step: {exc}") from None
         tol = _num("tolerance", self.tolerance, positive=True)
-        if tol >= 1:
-            raise ValueError(f"tolerance must be below 1, got {tol}")
+        if tol > 1e-2:  # the FMUs' fmi2SetupExperiment range
+            raise ValueError(f"tolerance must be at most 1e-2, got {tol}")
         if self.interpolation not in (0, 1, 2):
             raise ValueError(f"interpolation must be 0, 1 or 2, got {self.interpolation!r}")
         _num("torque_limit", self.torque_limit, positive=True)

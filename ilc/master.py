@@ -361,8 +361,8 @@ class TrialRunner:
         if reset not in ("reset", "state"):
             raise ValueError(f"reset must be 'reset' or 'state', got {reset!r}")
         tolerance = float(tolerance)
-        if not (0 < tolerance < 1):
-            raise ValueError(f"tolerance must be in (0, 1), got {tolerance}")
+        if not (0 < tolerance <= 1e-2):  # the FMUs' fmi2SetupExperiment range
+            raise ValueError(f"tolerance must be in (0, 1e-2], got {tolerance}")
         self.tolerance = tolerance
         self.actuated = np.asarray(actuated, dtype=bool)
         if self.actuated.shape != (N_INPUTS,) or not self.actuated.any():

@@ -18,6 +18,7 @@ import numpy as np
 import pytest
 
 from ilc.fmus import CLOSED_LOOP, PLANT
+from fmpy.fmi2 import FMU2Slave
 from fmu_access import PAPER_GAINS, STATES, extract_fmus
 
 ANALYTIC_RTOL = 1e-12
@@ -440,3 +441,75 @@ def test_interleaved_instances_do_not_interfere(fmus):
     for sep, tog in zip(separate, together):
         assert np.array_equal(sep, tog)
     assert not np.array_equal(separate[0], separate[1])
+
+
+# ------------------------------------------------------------------------ review fixes
+
+def test_input_value_and_derivatives_in_either_order(fmus):
+    """At one communication point, derivatives then value equals value then
+    derivatives (FMI 2.0 sets no order); a value at a new time starts afresh."""
+    fmu = fmus[PLANT]
+    vr = fmu.vr["tau_motor"]
+    outs = [fmu.vr[n] for n in STATES]
+    results = []
+    for order in ("value-first", "derivative-first", "value-only"):
+        s = fmu.slave(params_for(PLANT))
+        try:
+            if order == "value-first":
+                s.setReal([vr], [0.01])
+                s.setRealInputDerivatives([vr], [1], [0.1])
+            elif order == "derivative-first":
+                s.setRealInputDerivatives([vr], [1], [0.1])
+                s.setReal([vr], [0.01])
+            else:
+                s.setReal([vr], [0.01])
+            s.doStep(0.0, 0.1)
+            s.setReal([vr], [0.01])  # new time: the slope of the last step is gone
+            s.doStep(0.1, 0.1)
+            results.append(s.getReal(outs))
+        finally:
+            s.freeInstance()
+    assert results[0] == results[1]
+    assert results[0] != results[2]
+
+
+def test_directional_derivative_refused_in_initialization_mode(fmus):
+    """Initial unknowns depend on parameters, which are no knowns: refused cleanly."""
+    from fmpy.fmi1 import FMICallException
+    fmu = fmus[PLANT]
+    s = FMU2Slave(guid=fmu.md.guid, unzipDirectory=fmu.dir,
+                  modelIdentifier=fmu.md.coSimulation.modelIdentifier, instanceName="init")
+    s.instantiate()
+    try:
+        s.setupExperiment(startTime=0.0)
+        s.enterInitializationMode()
+        with pytest.raises(FMICallException):
+            s.getDirectionalDerivative([fmu.vr["theta1"]], [fmu.vr["theta1"]], [1.0])
+    finally:
+        s.freeInstance()
+
+
+def test_fmu_state_does_not_cross_interface_types(fmus):
+    """A co-simulation FMU state is refused by a model-exchange instance, and back."""
+    from fmpy.fmi1 import FMICallException
+    fmu = fmus[PLANT]
+    cs = fmu.slave(params_for(PLANT))
+    me = fmu.model(params_for(PLANT))
+    try:
+        cs.doStep(0.0, 0.01)
+        blob = cs.serializeFMUstate(cs.getFMUstate())
+        with pytest.raises(FMICallException):
+            me.deSerializeFMUstate(blob)
+        me.reset()
+        with pytest.raises(FMICallException):
+            me.setFMUstate(cs.getFMUstate())
+        # the same state restores fine into another co-simulation instance
+        other = fmu.slave(params_for(PLANT), instance_name="other")
+        try:
+            other.setFMUstate(other.deSerializeFMUstate(blob))
+            assert other.getReal([fmu.vr["theta1"]]) == cs.getReal([fmu.vr["theta1"]])
+        finally:
+            other.freeInstance()
+    finally:
+        cs.freeInstance()
+        me.freeInstance()

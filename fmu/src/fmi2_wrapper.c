@@ -312,7 +312,10 @@ fmi2Status fmi2SetReal(fmi2Component c, const fmi2ValueReference vr[], size_t nv
     for (size_t i = 0; i < nvr; i++) {
         inst->d.r[vr[i]] = value[i];
         int k = input_index(vr[i]);
-        if (k >= 0) { /* a new input value starts a new (constant) polynomial */
+        /* A value set at a new time starts a new polynomial (derivatives zero until
+         * set); at the same time it keeps the derivatives already given there, so
+         * values and derivatives may be set in either order (FMI 2.0, 4.2.1). */
+        if (k >= 0 && inst->d.input_anchor_time[k] != inst->d.time) {
             inst->d.input_anchor_time[k] = inst->d.time;
             memset(inst->d.input_derivatives[k], 0, sizeof inst->d.input_derivatives[k]);
         }
@@ -385,23 +388,39 @@ fmi2Status fmi2SetString(fmi2Component c, const fmi2ValueReference vr[], size_t 
 typedef struct {
     unsigned magic;
     unsigned size;
+    int fmu_type; /* fmi2ModelExchange or fmi2CoSimulation: states do not cross over */
     char guid[40];
 } SerializedHeader;
+
+/* An FMU state is the ModelData of an instance of the same interface type. */
+typedef struct {
+    fmi2Type type;
+    ModelData d;
+} SavedState;
 
 fmi2Status fmi2GetFMUstate(fmi2Component c, fmi2FMUstate *FMUstate) {
     BEGIN("fmi2GetFMUstate", MASK_FMU_STATE);
     if (!FMUstate) return fail(inst, "fmi2GetFMUstate", "argument 'FMUstate' is NULL");
-    ModelData *s = *FMUstate ? (ModelData *)*FMUstate : malloc(sizeof *s);
+    SavedState *s = *FMUstate ? (SavedState *)*FMUstate : malloc(sizeof *s);
     if (!s) return fail(inst, "fmi2GetFMUstate", "out of memory");
-    *s = inst->d;
+    s->type = inst->type;
+    s->d = inst->d;
     *FMUstate = s;
     return fmi2OK;
+}
+
+static const char *type_name(fmi2Type t) {
+    return t == fmi2CoSimulation ? "co-simulation" : "model exchange";
 }
 
 fmi2Status fmi2SetFMUstate(fmi2Component c, fmi2FMUstate FMUstate) {
     BEGIN("fmi2SetFMUstate", MASK_FMU_STATE);
     if (!FMUstate) return fail(inst, "fmi2SetFMUstate", "argument 'FMUstate' is NULL");
-    inst->d = *(const ModelData *)FMUstate;
+    const SavedState *s = (const SavedState *)FMUstate;
+    if (s->type != inst->type)
+        return fail(inst, "fmi2SetFMUstate", "the FMU state is from a %s instance, this one is %s",
+                    type_name(s->type), type_name(inst->type));
+    inst->d = s->d;
     return fmi2OK;
 }
 
@@ -432,11 +451,13 @@ fmi2Status fmi2SerializeFMUstate(fmi2Component c, fmi2FMUstate FMUstate, fmi2Byt
                     sizeof(SerializedHeader) + sizeof(ModelData));
     SerializedHeader h;
     memset(&h, 0, sizeof h);
+    const SavedState *s = (const SavedState *)FMUstate;
     h.magic = STATE_MAGIC;
     h.size = (unsigned)sizeof(ModelData);
+    h.fmu_type = (int)s->type;
     strncpy(h.guid, MODEL_GUID, sizeof h.guid - 1);
     memcpy(serializedState, &h, sizeof h);
-    memcpy(serializedState + sizeof h, FMUstate, sizeof(ModelData));
+    memcpy(serializedState + sizeof h, &s->d, sizeof(ModelData));
     return fmi2OK;
 }
 
@@ -464,9 +485,13 @@ fmi2Status fmi2DeSerializeFMUstate(fmi2Component c, const fmi2Byte serializedSta
         for (int n = 0; n < MAX_INPUT_DERIVATIVE_ORDER; n++) corrupt |= !isfinite(d.input_derivatives[k][n]);
     }
     if (corrupt) return fail(inst, "fmi2DeSerializeFMUstate", "serialized state is corrupt");
-    ModelData *s = *FMUstate ? (ModelData *)*FMUstate : malloc(sizeof *s);
+    if (h.fmu_type != (int)inst->type)
+        return fail(inst, "fmi2DeSerializeFMUstate", "the serialized state is from a %s instance, this one is %s",
+                    type_name((fmi2Type)h.fmu_type), type_name(inst->type));
+    SavedState *s = *FMUstate ? (SavedState *)*FMUstate : malloc(sizeof *s);
     if (!s) return fail(inst, "fmi2DeSerializeFMUstate", "out of memory");
-    *s = d;
+    s->type = inst->type;
+    s->d = d;
     *FMUstate = s;
     return fmi2OK;
 }
@@ -510,7 +535,9 @@ static int jacobian_row(const ModelInstance *inst, fmi2ValueReference vr, double
 fmi2Status fmi2GetDirectionalDerivative(fmi2Component c, const fmi2ValueReference vUnknown_ref[],
                                         size_t nUnknown, const fmi2ValueReference vKnown_ref[],
                                         size_t nKnown, const fmi2Real dvKnown[], fmi2Real dvUnknown[]) {
-    BEGIN("fmi2GetDirectionalDerivative", MASK_GET_VALUES);
+    /* not in initialization mode: the initial unknowns depend on parameters, which
+     * are no knowns of this Jacobian (states and inputs only) */
+    BEGIN("fmi2GetDirectionalDerivative", MASK_GET_VALUES & ~STATE_INITIALIZATION);
     NEED_ARRAY("fmi2GetDirectionalDerivative", vUnknown_ref, nUnknown);
     NEED_ARRAY("fmi2GetDirectionalDerivative", dvUnknown, nUnknown);
     NEED_ARRAY("fmi2GetDirectionalDerivative", vKnown_ref, nKnown);
