@@ -26,7 +26,7 @@ from scipy.sparse.linalg import LinearOperator
 from . import lifted as lf
 
 __all__ = ["arimoto", "learned_signal", "continuous_conditions", "sampled_loop_radius",
-           "critical_step", "digital_gain_limit", "lifted_conditions",
+           "critical_step", "largest_step", "digital_gain_limit", "lifted_conditions",
            "frequency_condition", "frequency_response", "iteration_operator",
            "trial_frequency_condition",
            "operator_spectral_radius", "q_filter_matrix", "q_filter_response"]
@@ -245,14 +245,22 @@ def critical_step(sys, gain, horizon=0.0, actuation=None, h_max=1.0, margin=None
     def ok(h):
         return _stable(sys, K, h, _margin(margin, h, horizon))
 
+    return largest_step(ok, h_max)
+
+
+def largest_step(ok, h_max, rtol=1e-6, h_min=1e-14):
+    """Largest ``h <= h_max`` with ``ok(h)`` true, by bisection on a log scale.
+
+    ``ok`` is assumed true below some step and false above it (the sampled
+    loop's stability).  Returns 0 when no step down to ``h_min`` is ok.
+    """
     if ok(h_max):
         return h_max
-    lo, hi = 0.0, h_max
-    h = h_max
+    hi = h = h_max
     while not ok(h):
         hi = h
         h /= 4.0
-        if h < 1e-14:
+        if h < h_min:
             return 0.0
     lo = h
     for _ in range(80):
@@ -261,7 +269,7 @@ def critical_step(sys, gain, horizon=0.0, actuation=None, h_max=1.0, margin=None
             lo = mid
         else:
             hi = mid
-        if hi / lo < 1.0 + 1e-6:
+        if hi / lo < 1.0 + rtol:
             break
     return lo
 

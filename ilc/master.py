@@ -195,21 +195,9 @@ def _largest_stable_step(A, B, K, poles, h_hi):
         rho = np.max(np.abs(np.linalg.eigvals(E[:n, :n] - E[:n, n:] @ K)))
         return rho <= _allowed_growth(poles, h)
 
-    lo = h_hi
-    while not stable(lo):
-        lo /= 2.0
-        if lo < 1e-15:
-            return 0.0
-    hi = 2.0 * lo
-    for _ in range(40):
-        mid = np.sqrt(lo * hi)
-        if stable(mid):
-            lo = mid
-        else:
-            hi = mid
-        if hi / lo < 1.01:
-            break
-    return lo
+    from .convergence import largest_step
+
+    return largest_step(stable, h_hi, rtol=0.01, h_min=1e-15)
 
 
 #: ClosedLoop FMU gain parameters: name -> (torque row, error column) of the 2x4 K
@@ -443,7 +431,7 @@ class TrialRunner:
                              f"(FMU {self.fmu.path})")
 
     def _initialise(self):
-        fmu, c = self.fmu.fmu, self.fmu.c
+        fmu = self.fmu.fmu
         if self.reset_mode == "state" and self._state is not None:
             fmu.setFMUstate(self._state)
             return
@@ -570,7 +558,6 @@ class TrialRunner:
         terms1 = [(j, float(K[1, j])) for j in range(4) if K[1, j]]
         s = getReal(c, vro, no, O[0])
         self._status(s, "reading the outputs at t=0")
-        fb = np.zeros((self.n + 1, 2))
         for i in range(self.n + 1):
             y, r, v = O[i], ref[i], V[i]
             u0 = 0.0
