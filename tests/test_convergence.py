@@ -5,10 +5,11 @@ import pytest
 
 import control
 
-from ilc import convergence as cv
-from ilc import lifted as lf
+from ilc.analysis import conditions as cv
+from ilc.analysis import lifted as lf
+from ilc.analysis import sampled
 from ilc.laws import D, PD, CurrentCycle, PreviousCycle, QFilter, TrialRecord
-from ilc.linearize import input_to_acceleration, upright_model
+from ilc.plant.model import input_to_acceleration, upright_model
 
 TABLE1 = dict(m1=3.3081, m2=0.33081, l1=0.06, l2=0.044, i1=0.03146, i2=0.00041, g=9.81)
 
@@ -49,25 +50,25 @@ def test_paper_gains_continuous_numbers():
 def test_learned_signal():
     Cz, S = cv.learned_signal(PD(80.0, 400.0).K)
     assert np.allclose(Cz, [[0.2, 0, 1, 0], [0, 0.2, 0, 1]]) and np.allclose(S, 400 * np.eye(2))
-    Cz, S = cv.learned_signal(D([0.0, 400.0]).K, actuation=[1])
+    Cz, S = cv.learned_signal(D([0.0, 400.0]).K, actuation="single-motor")
     assert np.allclose(Cz, [[0, 0, 0, 1]]) and np.allclose(S, [[400]])
 
 
 def test_sampled_integrator_loop_by_hand():
     sys = control.ss([[0.0]], [[1.0]], [[1.0]], 0)
     k, h = 50.0, 0.03
-    r = cv.sampled_loop_radius(sys, np.array([[k]]), h, actuation=[0])
+    r = sampled.sampled_loop_radius(sys, np.array([[k]]), h)
     assert r["rho"] == pytest.approx(abs(1 - k * h))    # x+ = (1 - k h) x
-    assert cv.critical_step(sys, np.array([[k]]), actuation=[0]) == pytest.approx(2 / k, rel=1e-5)
-    g = cv.digital_gain_limit(sys, np.array([[k]]), h, actuation=[0])
+    assert sampled.critical_step(sys, np.array([[k]])) == pytest.approx(2 / k, rel=1e-5)
+    g = sampled.digital_gain_limit(sys, np.array([[k]]), h)
     assert g["scale"] == pytest.approx(2 / (k * h), rel=1e-5)
 
 
 def test_paper_gains_need_the_continuous_loop():
     sys = upright_model(TABLE1)
-    r = cv.sampled_loop_radius(sys, D(400.0), 1e-3)
+    r = sampled.sampled_loop_radius(sys, D(400.0), 1e-3)
     assert 900 < r["rho"] < 1000                        # about 1 - 1e-3 * 9.85e5
-    h_crit = cv.critical_step(sys, D(400.0))
+    h_crit = sampled.critical_step(sys, D(400.0))
     assert h_crit == pytest.approx(2 / 9.8478e5, rel=2e-2)
 
 
@@ -88,13 +89,13 @@ def test_frequency_condition_scalar_by_hand():
     assert stable
     assert sig[0] == pytest.approx(abs((1 - a - cb * l) / (1 - a)), rel=1e-6)
     assert sig[1] == pytest.approx(abs((1 + a - cb * l) / (1 + a)), rel=1e-9)   # z = -1
-    q = cv.q_filter_response(QFilter(10.0), 0.01, np.array([1e-6, np.pi * 0.999]))
+    q = QFilter(10.0).response(0.01, np.array([1e-6, np.pi * 0.999]))
     assert q[0] == pytest.approx(1.0, abs=1e-9) and q[1] < 1e-6
 
 
 def _linear_trial(model, law, e_star, u_ff):
     """Run the law on the linear model: the error of feedforward u is e* - G u."""
-    act = model.actuation
+    act = model.channels
     e = np.vstack([np.zeros(4), e_star - model.simulate(u_ff[:, act])])
     tau = u_ff.copy()
     if law.feedback is not None:

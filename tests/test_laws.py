@@ -5,7 +5,8 @@ import pytest
 
 from ilc.laws import (D, P, PD, Combined, CurrentCycle, Gain, PaperSteps, PreviousCycle,
                       QFilter, TrialRecord)
-from ilc.master import input_polynomials, time_grid
+from ilc.fmi.interpolation import input_polynomials
+from ilc.master import time_grid
 
 
 def record(u_ff=None, tau=None, y=None, y_ref=None, d=None, n=4, h=0.5):
@@ -83,8 +84,8 @@ def test_current_cycle_stores_applied_torque_eq8():
     d = np.array([[0.05, 0.0]] * 4)
     new = CurrentCycle(D(400)).update(record(u_ff=u, tau=u + fb + d, d=d))
     np.testing.assert_allclose(new, u + fb)
-    assert CurrentCycle(D(400)).learns_feedback
-    assert PreviousCycle(P(1), stabilizer=D(1)).learns_feedback is False
+    assert CurrentCycle(D(400)).lifted_parts().stored_feedback == D(400)
+    assert PreviousCycle(P(1), stabilizer=D(1)).lifted_parts().stored_feedback is None
 
 
 def test_combined_adds_both_terms():

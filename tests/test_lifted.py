@@ -5,10 +5,10 @@ import pytest
 import scipy.linalg as sla
 from scipy.integrate import solve_ivp
 
-from ilc import lifted as lf
+from ilc.analysis import lifted as lf
 from ilc.laws import PD
-from ilc.linearize import upright_model
-from ilc.master import input_polynomials
+from ilc.plant.model import upright_model
+from ilc.fmi.interpolation import input_polynomials, input_stencil
 
 TABLE1 = dict(m1=3.3081, m2=0.33081, l1=0.06, l2=0.044, i1=0.03146, i2=0.00041, g=9.81)
 RNG = np.random.default_rng(7)
@@ -78,7 +78,7 @@ def test_norm2_lanczos_agrees_with_svd(vel_d):
 def test_input_stencil_is_the_masters_interpolation():
     u = RNG.standard_normal((12, 2))
     for order in (0, 1, 2):
-        Sa, Sb, Sc = lf.input_stencil(12, 0.1, order)
+        Sa, Sb, Sc = input_stencil(12, 0.1, order)
         du, d2u = input_polynomials(u, 0.1, order)
         assert np.allclose(Sa @ u, u[:-1])
         assert np.allclose(Sb @ u, du[:-1]) and np.allclose(Sc @ u, d2u[:-1])
@@ -86,7 +86,7 @@ def test_input_stencil_is_the_masters_interpolation():
 
 def _reference_trial(sys, h, n, u, fb, placement, order):
     """Fine ODE integration of the trial (the same input polynomials)."""
-    Sa, Sb, Sc = lf.input_stencil(n + 1, h, order)
+    Sa, Sb, Sc = input_stencil(n + 1, h, order)
     a, b, c = Sa @ u, Sb @ u, Sc @ u
     A, B = np.asarray(sys.A), np.asarray(sys.B)
     K = np.zeros((2, 4)) if fb is None else fb.K
@@ -126,7 +126,7 @@ def test_trial_model_matches_integration(fb, placement, order, rtol):
 
 
 def test_trial_model_refuses_unactuated_feedback():
-    sys = upright_model(TABLE1, actuation="motor")
+    sys = upright_model(TABLE1, actuation="single-motor")
     with pytest.raises(ValueError, match="not actuated"):
         lf.TrialModel(sys, 0.01, 10, PD(1.0, 1.0), "master")
 

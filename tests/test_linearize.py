@@ -5,7 +5,9 @@ import pytest
 
 import control
 
-from ilc import linearize as lz
+from ilc.fmi import FMU
+from ilc.fmi import linearize as fl
+from ilc.plant import model as lz
 
 TABLE1 = dict(m1=3.3081, m2=0.33081, l1=0.06, l2=0.044, i1=0.03146, i2=0.00041, g=9.81)
 
@@ -24,12 +26,12 @@ def test_upright_poles_and_matrices_by_hand():
 
 
 def test_motor_reading_and_outputs():
-    sys = lz.upright_model(TABLE1, actuation="motor", outputs="velocities")
+    sys = lz.upright_model(TABLE1, actuation="single-motor", outputs="velocities")
     assert sys.ninputs == 1 and sys.noutputs == 2
     assert sys.input_labels == ["tau_motor"]
-    assert np.allclose(sys.C @ sys.B, lz.input_to_acceleration(TABLE1, "motor"))
+    assert np.allclose(sys.C @ sys.B, lz.input_to_acceleration(TABLE1, "single-motor"))
     # both readings are controllable from the state; the motor alone too
-    for act in ("both", "motor"):
+    for act in ("fully-actuated", "single-motor"):
         s = lz.upright_model(TABLE1, actuation=act)
         assert np.linalg.matrix_rank(control.ctrb(s.A, s.B)) == 4
     # theta2 is cyclic: velocity outputs cannot observe it
@@ -63,22 +65,28 @@ def test_bad_input_names_the_field():
 
 @pytest.fixture(scope="module")
 def plant_fmu():
-    from ilc.fmus import PLANT, fmu_path
+    from ilc.fmi import fmu_path
+    from ilc.plant import PLANT
 
     return fmu_path(PLANT)
 
 
 def test_defaults_come_from_the_fmu(plant_fmu):
+    # the vocabulary's Table 1 (read from fmu/spec) is what the built FMU declares
+    from ilc.fmi import read_model
+
+    declared = read_model(plant_fmu).parameters
     p = lz.plant_parameters()
     assert p == pytest.approx(TABLE1)
+    assert {k: declared[k] for k in p} == p
 
 
-@pytest.mark.parametrize("actuation", ["both", "motor"])
+@pytest.mark.parametrize("actuation", ["fully-actuated", "single-motor"])
 def test_fmu_linearisation_agrees(plant_fmu, actuation):
-    r = lz.compare_jacobians(plant_fmu, actuation=actuation)
+    r = fl.compare_jacobians(plant_fmu, actuation=actuation)
     for route in ("err_linearize", "err_directional"):
         assert r[route]["A"] <= 1e-8 and r[route]["B"] <= 1e-8, (route, r[route])
-    lin = lz.linearize_fmu(plant_fmu, actuation=actuation)
+    lin = fl.linearize_fmu(plant_fmu, actuation=actuation)
     assert np.sort(lin.poles().real) == pytest.approx([-6.8912, 0, 0, 6.8912], abs=1e-4)
 
 
@@ -86,7 +94,7 @@ def test_fmu_derivatives_off_the_upright(plant_fmu):
     x = np.array([0.7, 0.3, -1.0, 2.0])
     u = np.array([0.3, -0.2])
     params = {**TABLE1, "m2": 0.5}
-    with lz.FMUDerivatives(plant_fmu, params) as model:
+    with FMU(plant_fmu).model_exchange(params) as model:
         assert model.derivatives(x, u) == pytest.approx(lz.rhs(x, u, params), rel=1e-12)
         A, B = model.jacobian(x, u)
     A0, B0 = lz.jacobian(params, x)

@@ -3,11 +3,11 @@
 import numpy as np
 import pytest
 
-from ilc import lifted as lf
+from ilc.analysis import lifted as lf
 from ilc.laws import PD, TrialRecord
-from ilc.linearize import upright_model
-from ilc.norm_optimal import NormOptimal
-from ilc.scenarios import single_motor_lqr
+from ilc.plant.model import upright_model
+from ilc.laws import NormOptimal
+from ilc.experiment import single_motor_lqr
 
 TABLE1 = dict(m1=3.3081, m2=0.33081, l1=0.06, l2=0.044, i1=0.03146, i2=0.00041, g=9.81)
 
@@ -21,10 +21,11 @@ def _dense_step(model, q, r, e):
 
 
 @pytest.mark.parametrize("actuation,placement,order", [
-    ("both", "fmu", 0), ("both", "fmu", 2), ("motor", "master", 0), ("motor", "master", 1)])
+    ("fully-actuated", "fmu", 0), ("fully-actuated", "fmu", 2), ("single-motor", "master", 0),
+    ("single-motor", "master", 1)])
 def test_step_matches_dense_formula(actuation, placement, order):
     h, n = 0.01, 30
-    fb = PD(80.0, 400.0) if actuation == "both" else single_motor_lqr(TABLE1, h)
+    fb = PD(80.0, 400.0) if actuation == "fully-actuated" else single_motor_lqr(TABLE1, h)
     model = lf.TrialModel(upright_model(TABLE1, actuation), h, n, fb, placement, order)
     q = np.array([1.0, 2.0, 0.5, 0.3])
     r = np.full(model.m, 1e-6)
@@ -68,11 +69,10 @@ def test_bad_weights_name_the_field():
 
 
 def test_norm_optimal_on_the_fmu():
-    from ilc.experiment import run_experiment
-    from ilc.scenarios import paper_experiment
+    from ilc.experiment import paper_experiment, run_experiment
 
     exp = paper_experiment("pd-type", trials=4, horizon=0.5, interpolation=0)
-    design = exp.design_parameters()
+    design = exp.resolve().design
     model = lf.TrialModel(upright_model(design), exp.step, 500, PD(80.0, 400.0), "fmu", 0)
     law = NormOptimal(model, q=[1.0, 1.0, 0.1, 0.1], r=1e-9)
     res = run_experiment(exp, law=law)

@@ -28,10 +28,14 @@ from scipy.sparse.linalg import LinearOperator, aslinearoperator, eigsh
 
 import control
 
+from ..errors import ConfigurationError
+from ..fmi.interpolation import input_stencil
+from ..plant.vocabulary import Actuation
+
 __all__ = ["c2d", "shift_realization", "markov_parameters", "lifted_matrix",
            "BlockToeplitz", "BlockDiagonal", "FeedbackInverse", "LTVSystem",
            "identity", "norm2", "dense", "block_diagonal_spectral_radius",
-           "input_stencil", "polynomial_hold", "TrialModel", "StateSpaceStack",
+           "polynomial_hold", "TrialModel", "StateSpaceStack",
            "lanczos_norm", "stack_norm", "expm_stack"]
 
 
@@ -42,9 +46,9 @@ def c2d(sys, h, method="zoh"):
     """
     h = float(h)
     if not (np.isfinite(h) and h > 0):
-        raise ValueError(f"step h must be a positive number, got {h!r}")
+        raise ConfigurationError(f"step h must be a positive number, got {h!r}")
     if not control.isctime(sys, strict=True):
-        raise ValueError("c2d needs a continuous-time system")
+        raise ConfigurationError("c2d needs a continuous-time system")
     return control.c2d(sys, h, method=method)
 
 
@@ -55,7 +59,7 @@ def _abcd(sysd):
              else np.atleast_2d(np.asarray(sysd[3], dtype=float)))
         return A, B, C, D
     if not control.isdtime(sysd, strict=True):
-        raise ValueError("lifted models need a discrete-time system (use c2d)")
+        raise ConfigurationError("lifted models need a discrete-time system (use c2d)")
     return (np.asarray(sysd.A, float), np.asarray(sysd.B, float),
             np.asarray(sysd.C, float), np.asarray(sysd.D, float))
 
@@ -68,7 +72,7 @@ def shift_realization(sysd):
     """
     A, B, C, D = _abcd(sysd)
     if np.any(D):
-        raise ValueError("the shift convention needs a strictly proper system (D = 0)")
+        raise ConfigurationError("the shift convention needs a strictly proper system (D = 0)")
     return A, B, C @ A, C @ B
 
 
@@ -88,7 +92,7 @@ def markov_parameters(sysd, n):
     A, B, C, _ = _abcd(sysd)
     n = int(n)
     if n < 1:
-        raise ValueError(f"number of Markov parameters must be positive, got {n}")
+        raise ConfigurationError(f"number of Markov parameters must be positive, got {n}")
     out = np.empty((n, C.shape[0], B.shape[1]))
     X = B.copy()
     for k in range(n):
@@ -145,7 +149,7 @@ class BlockToeplitz(_MatmatOperator):
     def __init__(self, markov):
         markov = np.asarray(markov, dtype=float)
         if markov.ndim != 3:
-            raise ValueError(f"markov must have shape (n, p, m), got {markov.shape}")
+            raise ConfigurationError(f"markov must have shape (n, p, m), got {markov.shape}")
         n, p, m = markov.shape
         self.markov = markov
         self.n, self.p, self.m = n, p, m
@@ -215,7 +219,7 @@ class BlockDiagonal(_MatmatOperator):
     def __init__(self, blocks):
         blocks = np.asarray(blocks, dtype=float)
         if blocks.ndim != 3:
-            raise ValueError(f"blocks must have shape (n, a, b), got {blocks.shape}")
+            raise ConfigurationError(f"blocks must have shape (n, a, b), got {blocks.shape}")
         self.blocks = blocks
         n, a, b = blocks.shape
         self.n, self.a, self.b = n, a, b
@@ -286,11 +290,11 @@ class FeedbackInverse(_MatmatOperator):
         gains = np.asarray(gains, dtype=float)
         if gains.ndim == 2:
             if n is None:
-                raise ValueError("n is needed when gains is a single matrix")
+                raise ConfigurationError("n is needed when gains is a single matrix")
             gains = np.broadcast_to(gains, (int(n),) + gains.shape)
         n, m, p = gains.shape
         if (m, p) != (B.shape[1], Cs.shape[0]):
-            raise ValueError(f"gains must be (n, {B.shape[1]}, {Cs.shape[0]}) for this "
+            raise ConfigurationError(f"gains must be (n, {B.shape[1]}, {Cs.shape[0]}) for this "
                              f"model, got {gains.shape}")
         b = max(1, min(int(chunk), n))
         nc = -(-n // b)
@@ -388,7 +392,7 @@ class LTVSystem(_MatmatOperator):
         if C.ndim == 2:
             C = np.broadcast_to(C, (n,) + C.shape)
         if A.ndim != 3 or B.shape[:2] != (n, A.shape[1]) or C.shape[0] != n:
-            raise ValueError("A, B, C must be stacks (n, nx, nx), (n, nx, m), (n, p, nx)")
+            raise ConfigurationError("A, B, C must be stacks (n, nx, nx), (n, nx, m), (n, p, nx)")
         self.A, self.B, self.C = A, B, C
         self.n, self.p, self.m = n, C.shape[1], B.shape[2]
         super().__init__(dtype=np.float64, shape=(n * self.p, n * self.m))
@@ -484,52 +488,6 @@ def block_diagonal_spectral_radius(blocks):
 
 
 # ---------------------------------------------------------------- trial models
-def input_stencil(n_nodes, h, order):
-    """Sparse maps from node samples to the per-step input polynomials.
-
-    The master sends, on step ``[t_i, t_{i+1}]``, the polynomial
-    ``a_i + b_i (t - t_i) + c_i (t - t_i)^2 / 2`` (see
-    :func:`ilc.master.input_polynomials`).
-
-    Parameters
-    ----------
-    n_nodes : int
-        ``N + 1``.
-    h : float
-    order : {0, 1, 2}
-
-    Returns
-    -------
-    Sa, Sb, Sc : scipy.sparse.csr_matrix, shape (N, N+1)
-        ``a = Sa u``, ``b = Sb u``, ``c = Sc u`` for steps ``0..N-1``.
-    """
-    import scipy.sparse as sp
-
-    n = int(n_nodes) - 1
-    if n < 1:
-        raise ValueError(f"need at least two nodes, got {n_nodes}")
-    Sa = sp.eye(n, n + 1, format="csr")
-    if order == 0:
-        z = sp.csr_matrix((n, n + 1))
-        return Sa, z, z
-    if order == 1:
-        Sb = (sp.eye(n, n + 1, k=1) - sp.eye(n, n + 1)) / h
-        return Sa, Sb.tocsr(), sp.csr_matrix((n, n + 1))
-    if order != 2:
-        raise ValueError(f"interpolation order must be 0, 1 or 2, got {order}")
-    if n < 2:
-        raise ValueError("quadratic interpolation needs at least 3 nodes")
-    rows = np.repeat(np.arange(n), 3)
-    start = np.minimum(np.arange(n), n - 2)          # the last step uses t_{N-2..N}
-    cols = (start[:, None] + np.arange(3)[None, :]).ravel()
-    wb = np.tile(np.array([-3.0, 4.0, -1.0]) / (2.0 * h), (n, 1))
-    wb[-1] = np.array([-1.0, 0.0, 1.0]) / (2.0 * h)
-    wc = np.tile(np.array([1.0, -2.0, 1.0]) / h**2, (n, 1))
-    Sb = sp.csr_matrix((wb.ravel(), (rows, cols)), shape=(n, n + 1))
-    Sc = sp.csr_matrix((wc.ravel(), (rows, cols)), shape=(n, n + 1))
-    return Sa, Sb.tocsr(), Sc.tocsr()
-
-
 _PADE13 = (64764752532480000., 32382376266240000., 7771770303897600., 1187353796428800.,
            129060195264000., 10559470521600., 670442572800., 33522128640., 1323241920.,
            40840800., 960960., 16380., 182., 1.)
@@ -620,9 +578,9 @@ class TrialModel:
         nodes and held over each step.
     interpolation : {0, 1, 2}
         Order of the input polynomial (0 = zero-order hold).
-    actuation : sequence of int, optional
-        Torque channels that are the model's inputs (default ``[0, 1]`` for
-        two inputs, ``[1]`` for one).
+    actuation : Actuation or str, optional
+        Which torques are the model's inputs (default: ``FULL`` for two
+        inputs, ``MOTOR`` for one).
     substeps : int
         Sub-steps per step for the continuous exponential gain, frozen at
         each sub-step's end (exact in the stiff limit, where the fast
@@ -642,34 +600,31 @@ class TrialModel:
         A = np.asarray(sys.A, dtype=float)
         B = np.asarray(sys.B, dtype=float)
         if A.shape != (4, 4):
-            raise ValueError(f"the trial model needs the 4-state pendulum model, got A {A.shape}")
+            raise ConfigurationError(f"the trial model needs the 4-state pendulum model, got A {A.shape}")
         m = B.shape[1]
-        if actuation is None:
-            actuation = [0, 1] if m == 2 else [1]
-        actuation = list(actuation)
-        if len(actuation) != m:
-            raise ValueError(f"actuation lists {len(actuation)} channels, the model has {m} inputs")
+        act = (Actuation.FULL if m == 2 else Actuation.MOTOR) if actuation is None \
+            else Actuation.parse(actuation)
+        if len(act.channels) != m:
+            raise ConfigurationError(f"the {act.value} reading has {len(act.channels)} inputs, "
+                                     f"the model {m}")
         if placement not in ("fmu", "master"):
-            raise ValueError(f"placement must be 'fmu' or 'master', got {placement!r}")
+            raise ConfigurationError(f"placement must be 'fmu' or 'master', got {placement!r}")
         if interpolation not in (0, 1, 2):
-            raise ValueError(f"interpolation must be 0, 1 or 2, got {interpolation!r}")
+            raise ConfigurationError(f"interpolation must be 0, 1 or 2, got {interpolation!r}")
         h = float(h)
         n = int(n_steps)
         if not (h > 0 and n >= 2):
-            raise ValueError(f"need h > 0 and at least 2 steps, got h={h}, N={n}")
+            raise ConfigurationError(f"need h > 0 and at least 2 steps, got h={h}, N={n}")
         self.h, self.n, self.m = h, n, m
         self.sys, self.substeps = sys, int(substeps)
         self.t = np.arange(n + 1) * h
-        self.actuation = actuation
+        self.actuation = act
+        self.channels = list(act.channels)
         self.feedback, self.placement, self.interpolation = feedback, placement, interpolation
         K = None
         rate = 0.0
         if feedback is not None:
-            Kfull = np.asarray(feedback.K, dtype=float)
-            others = [j for j in range(2) if j not in actuation]
-            if np.any(Kfull[others]):
-                raise ValueError("feedback gain acts on a torque channel that is not actuated")
-            K = Kfull[actuation]
+            K = act.restrict(feedback.K)
             rate = float(feedback.rate)
         self.time_invariant = K is None or rate == 0.0
         if K is None:
@@ -741,7 +696,7 @@ class TrialModel:
         """Outputs ``y(t_1..t_N)`` (shape (N, 4)) for feedforward ``u_ff`` (N+1, m), x0 = 0."""
         u = np.asarray(u_ff, dtype=float)
         if u.shape != (self.n + 1, self.m):
-            raise ValueError(f"u_ff must have shape ({self.n + 1}, {self.m}), got {u.shape}")
+            raise ConfigurationError(f"u_ff must have shape ({self.n + 1}, {self.m}), got {u.shape}")
         return self.G.matvec(u.ravel()).reshape(self.n, 4)
 
     def dense(self):
@@ -760,7 +715,7 @@ class StateSpaceStack:
 
     def __init__(self, A, B, C, D, n):
         if n is None:
-            raise ValueError("the number of steps n is needed for time-invariant matrices")
+            raise ConfigurationError("the number of steps n is needed for time-invariant matrices")
         self.n = int(n)
         mats = []
         for name, X in (("A", A), ("B", B), ("C", C), ("D", D)):
@@ -768,7 +723,7 @@ class StateSpaceStack:
             if X.ndim == 2:
                 X = X[None]
             elif X.ndim != 3 or X.shape[0] != self.n:
-                raise ValueError(f"{name} must be one matrix or a stack of {self.n}")
+                raise ConfigurationError(f"{name} must be one matrix or a stack of {self.n}")
             mats.append(X)
         self.A, self.B, self.C, self.D = mats
 

@@ -6,7 +6,7 @@ Each trial the feedforward moves by the minimiser of
 
     u_{k+1} = u_k + (G^T Q G + R)^-1 G^T Q e_k
 
-(``G`` = :attr:`ilc.lifted.TrialModel.G`, ``P`` in the literature).  On the
+(``G`` = :attr:`ilc.analysis.lifted.TrialModel.G`, ``P`` in the literature).  On the
 model the error norm ``||e||_Q`` never grows and the input converges with
 rate ``rho((G^T Q G + R)^-1 R) < 1`` (:meth:`NormOptimal.predicted_rate`).
 
@@ -21,8 +21,11 @@ bound-constrained least-squares problem (:func:`scipy.optimize.lsq_linear`).
 import numpy as np
 from scipy.sparse.linalg import LinearOperator, cg
 
-from .laws import N_INPUTS, LearningLaw
-from .lifted import TrialModel, lanczos_norm
+from ..analysis.lifted import TrialModel, lanczos_norm
+from ..errors import ConfigurationError, SolverError
+from ..plant.vocabulary import N_INPUTS, N_STATES
+from ..validate import weights
+from .base import LearningLaw, LiftedParts, register_law
 
 __all__ = ["NormOptimal", "RiccatiSolver"]
 
@@ -42,7 +45,8 @@ class RiccatiSolver:
 
     def __init__(self, model, q, r):
         if model.interpolation != 0:
-            raise ValueError("the Riccati solver needs a zero-order-hold model (interpolation 0)")
+            raise ConfigurationError("the Riccati solver needs a zero-order-hold model "
+                                     "(interpolation 0)")
         self.model = model
         n, m = model.n, model.m
         Q = np.diag(q)
@@ -94,12 +98,16 @@ class RiccatiSolver:
         return v
 
 
+@register_law
 class NormOptimal(LearningLaw):
     """Norm-optimal ILC, ``u_{k+1} = u_k + (G^T Q G + R)^-1 G^T Q e_k``.
 
+    Options (``[law]`` keys): ``q``, ``r`` and ``torque_limits`` as below;
+    the experiment's feedback is the non-learning stabiliser.
+
     Parameters
     ----------
-    model : ilc.lifted.TrialModel
+    model : ilc.analysis.lifted.TrialModel
         Linear model of the trial exactly as the master runs it: its
         ``feedback`` is applied during the trials (a stabiliser; it is not
         learnt) and must be what the runner applies.
@@ -118,19 +126,20 @@ class NormOptimal(LearningLaw):
         The model's feedback (what the runner applies).
     """
 
+    type = "norm-optimal"
+    options = {"q": [1.0, 1.0, 0.1, 0.1], "r": 1e-9, "torque_limits": None}
     name = "norm-optimal"
-    learns_feedback = False
 
-    def __init__(self, model, q=1.0, r=1e-8, torque_limits=None, cg_tol=1e-10):
+    def __init__(self, model: TrialModel, q=1.0, r=1e-8, torque_limits=None, cg_tol=1e-10):
         if not isinstance(model, TrialModel):
-            raise ValueError(f"model must be a TrialModel, got {type(model).__name__}")
+            raise ConfigurationError(f"model must be a TrialModel, got {type(model).__name__}")
         self.model = model
         self.feedback = model.feedback
         m = model.m
-        self.q = self._weights("q", q, 4)
-        self.r = self._weights("r", r, m, positive=True)
+        self.q = weights("q", q, N_STATES)
+        self.r = weights("r", r, m, positive=True)
         self.torque_limits = (None if torque_limits is None
-                              else self._weights("torque_limits", torque_limits, m, positive=True))
+                              else weights("torque_limits", torque_limits, m, positive=True))
         self.cg_tol = float(cg_tol)
         if model.interpolation == 0:
             self._zoh = RiccatiSolver(model, self.q, self.r)
@@ -138,17 +147,26 @@ class NormOptimal(LearningLaw):
             self._zoh = RiccatiSolver(_zoh_twin(model), self.q, self.r)
         self.cg_iterations = []
 
-    @staticmethod
-    def _weights(name, value, size, positive=False):
-        arr = np.asarray(value, dtype=float)
-        if arr.ndim == 0:
-            arr = np.full(size, float(arr))
-        if arr.shape != (size,):
-            raise ValueError(f"{name} must be a number or {size} numbers, got shape {arr.shape}")
-        if not np.all(np.isfinite(arr)) or np.any(arr < 0) or (positive and np.any(arr <= 0)):
-            raise ValueError(f"{name} must be finite and {'positive' if positive else 'non-negative'}, "
-                             f"got {arr.tolist()}")
-        return arr
+    @classmethod
+    def validate_options(cls, options, channels):
+        weights("law.q", options["q"], N_STATES)
+        weights("law.r", options["r"], len(channels), positive=True)
+        if options["torque_limits"] is not None:
+            weights("law.torque_limits", options["torque_limits"], len(channels), positive=True)
+
+    @classmethod
+    def from_problem(cls, problem):
+        o = problem.law.options
+        return cls(problem.trial_model(), q=o["q"], r=o["r"], torque_limits=o["torque_limits"])
+
+    def lifted_parts(self) -> LiftedParts:
+        return LiftedParts(operator=self.learning_operator())
+
+    def error_weights(self) -> np.ndarray:
+        return np.sqrt(self.q)
+
+    def model_guarantee(self, steps: int = 60) -> dict:
+        return {"predicted_input_rate": self.predicted_rate(steps), "bound_Q_norm": 1.0}
 
     def describe(self):
         lim = "" if self.torque_limits is None else f", |u| <= {self.torque_limits.tolist()}"
@@ -184,7 +202,7 @@ class NormOptimal(LearningLaw):
                        callback=cb)
         self.cg_iterations.append(count[0])
         if info != 0:
-            raise RuntimeError(f"norm-optimal CG did not converge ({info})")
+            raise SolverError(f"norm-optimal CG did not converge ({info})")
         return sol.reshape(n + 1, m)
 
     def _constrained(self, u, e):
@@ -209,11 +227,12 @@ class NormOptimal(LearningLaw):
         return du.reshape(n + 1, m)
 
     def update(self, record):
-        act = self.model.actuation
+        act = self.model.channels
         u = np.asarray(record.u_ff, float)[:, act]
         e = record.error[1:]
         if e.shape != (self.model.n, 4):
-            raise ValueError(f"record has {record.n_steps} steps, the model {self.model.n}")
+            raise ConfigurationError(f"record has {record.n_steps} steps, the model "
+                                     f"{self.model.n}")
         du = self.step(e)
         if self.torque_limits is not None and np.any(np.abs(u + du) > self.torque_limits):
             du = self._constrained(np.clip(u, -self.torque_limits, self.torque_limits), e)

@@ -8,28 +8,29 @@ Continuous time (Arimoto)
     errors learns from the velocity error, so ``C`` is the velocity output
     (relative degree one) and ``CB`` the input-to-acceleration matrix.
 Sampled loop
-    :func:`sampled_loop_radius`, :func:`critical_step` and
-    :func:`digital_gain_limit`: is the current-cycle feedback stable when it
-    is sampled at the communication step?
+    :mod:`ilc.analysis.sampled`: is the current-cycle feedback stable when
+    it is sampled at the communication step?
 Lifted (trial domain)
     :func:`lifted_conditions`: ``rho(I - P L)``, ``||I - P L||`` and
     ``||(I + P L)^-1||`` from the structured lifted operators;
     :func:`frequency_condition`: ``sup_w |Q (1 - e^{jw} L P(e^{jw}))|``;
-    :func:`iteration_operator`: the per-trial map of a law from
-    :mod:`ilc.laws` exactly as the master runs it (:class:`ilc.lifted.TrialModel`).
+    :func:`iteration_operator`: the per-trial map of a law (its
+    :meth:`~ilc.laws.LearningLaw.lifted_parts`) exactly as the master runs it
+    (:class:`ilc.analysis.lifted.TrialModel`).
 """
 
 import numpy as np
 import scipy.linalg as sla
 from scipy.sparse.linalg import LinearOperator
 
+from ..errors import ConfigurationError
+from ..plant.vocabulary import INPUT_NAMES, N_STATES, Actuation
 from . import lifted as lf
+from .sampled import model_actuation
 
-__all__ = ["arimoto", "learned_signal", "continuous_conditions", "sampled_loop_radius",
-           "critical_step", "largest_step", "digital_gain_limit", "lifted_conditions",
+__all__ = ["arimoto", "learned_signal", "continuous_conditions", "lifted_conditions",
            "frequency_condition", "frequency_response", "iteration_operator",
-           "trial_frequency_condition",
-           "operator_spectral_radius", "q_filter_matrix", "q_filter_response"]
+           "trial_frequency_condition", "operator_spectral_radius", "q_filter_matrix"]
 
 
 def _norm(M):
@@ -71,7 +72,7 @@ def arimoto(CB, gain):
     G = np.atleast_2d(np.asarray(gain, dtype=float))
     p, m = CB.shape
     if G.shape != (m, p):
-        raise ValueError(f"gain must have shape ({m}, {p}) for CB of shape {CB.shape}, "
+        raise ConfigurationError(f"gain must have shape ({m}, {p}) for CB of shape {CB.shape}, "
                          f"got {G.shape}")
     Mo = CB @ G
     Mi = G @ CB
@@ -89,7 +90,7 @@ def arimoto(CB, gain):
     return out
 
 
-def learned_signal(K, actuation=(0, 1)):
+def learned_signal(K, actuation=Actuation.FULL):
     """Learned output and gain of a PD learning/feedback operator.
 
     A gain ``u = K e`` (``K``: 2x4 on ``[e1, e2, e3, e4]``) restricted to the
@@ -104,14 +105,15 @@ def learned_signal(K, actuation=(0, 1)):
     S : ndarray, shape (m, m)
     """
     K = np.asarray(K, dtype=float)
-    if K.shape != (2, 4):
-        raise ValueError(f"K must have shape (2, 4), got {K.shape}")
-    rows = K[list(actuation)]
+    if K.shape != (len(INPUT_NAMES), N_STATES):
+        raise ConfigurationError(f"K must have shape (2, 4), got {K.shape}")
+    channels = Actuation.parse(actuation).channels
+    rows = K[list(channels)]
     scale = []
-    for j, r in zip(actuation, rows):
+    for j, r in zip(channels, rows):
         s = r[2 + j] if r[2 + j] else (r[j] if r[j] else np.max(np.abs(r)))
         if s == 0:
-            raise ValueError(f"gain row {j} (torque {('tau_pivot', 'tau_motor')[j]}) is zero")
+            raise ConfigurationError(f"gain row {j} (torque {INPUT_NAMES[j]}) is zero")
         scale.append(s)
     S = np.diag(scale)
     return rows / np.array(scale)[:, None], S
@@ -154,171 +156,6 @@ def continuous_conditions(CB, gain, rate=0.0, horizon=0.0, n_grid=301):
     return out
 
 
-def _zoh(A, B, h):
-    n, m = B.shape
-    M = np.zeros((n + m, n + m))
-    M[:n, :n], M[:n, n:] = A, B
-    E = sla.expm(M * h)
-    return E[:n, :n], E[:n, n:]
-
-
-def _act_gain(gain, actuation):
-    K = np.asarray(gain.K if hasattr(gain, "K") else gain, dtype=float)
-    rate = float(getattr(gain, "rate", 0.0))
-    return K[list(actuation)], rate
-
-
-def sampled_loop_radius(sys, gain, h, horizon=0.0, actuation=None):
-    """Spectral radius of the current-cycle feedback sampled at step ``h``.
-
-    The loop ``u(t_i) = exp(n t_i) K (x_ref - x)(t_i)`` held over each step
-    (zero-order hold), for the smallest and largest weight on ``[0, T]``.
-
-    Parameters
-    ----------
-    sys : control.StateSpace
-        Continuous model (states ``[theta1, theta2, omega1, omega2]``,
-        actuated torques as inputs).
-    gain : ilc.laws.Gain or array (2, 4)
-    h : float
-    horizon : float
-    actuation : sequence of int, optional
-
-    Returns
-    -------
-    dict
-        ``rho`` (worst discrete spectral radius), ``rho_by_weight``,
-        ``continuous_poles`` (at the largest weight) and ``rho_continuous``
-        = ``max |exp(s h)|`` of the continuous loop (what sampling should keep).
-    """
-    A, B = np.asarray(sys.A, float), np.asarray(sys.B, float)
-    actuation = _default_actuation(B, actuation)
-    K, rate = _act_gain(gain, actuation)
-    Ad, Bd = _zoh(A, B, float(h))
-    weights = sorted({1.0, float(np.exp(rate * horizon))})
-    rhos = [_rho(Ad - w * Bd @ K) for w in weights]
-    poles = np.linalg.eigvals(A - weights[-1] * B @ K)
-    return {"rho": max(rhos), "rho_by_weight": dict(zip(weights, rhos)),
-            "continuous_poles": poles,
-            "rho_continuous": float(np.max(np.abs(np.exp(poles * h))))}
-
-
-def _default_actuation(B, actuation):
-    if actuation is None:
-        return [0, 1] if B.shape[1] == 2 else [1]
-    return list(actuation)
-
-
-def _stable(sys, K, h, margin):
-    A, B = np.asarray(sys.A, float), np.asarray(sys.B, float)
-    Ad, Bd = _zoh(A, B, h)
-    rd = _rho(Ad - Bd @ K)
-    rc = float(np.max(np.abs(np.exp(np.linalg.eigvals(A - B @ K) * h))))
-    return rd <= max(1.0, rc) * (1.0 + margin)
-
-
-def _margin(margin, h, horizon):
-    """Allowed extra growth per step: a factor 2 over the whole trial (default)."""
-    if margin is not None:
-        return margin
-    return np.log(2.0) * h / horizon if horizon > 0 else 1e-9
-
-
-def critical_step(sys, gain, horizon=0.0, actuation=None, h_max=1.0, margin=None):
-    """Largest step ``h`` at which the sampled loop is as stable as the continuous one.
-
-    "As stable" means ``rho(A_d - B_d K) <= max(1, max|exp(s h)|) (1 + margin)``,
-    the continuous loop's own growth per step, with by default a factor 2
-    of extra growth allowed over the trial (``margin = ln 2 h / T``; 1e-9
-    without a horizon); checked at the largest gain weight on ``[0, T]``.
-    Bisection on a log scale.
-
-    Returns
-    -------
-    float
-    """
-    B = np.asarray(sys.B, float)
-    actuation = _default_actuation(B, actuation)
-    K, rate = _act_gain(gain, actuation)
-    K = K * max(1.0, float(np.exp(rate * horizon)))
-
-    def ok(h):
-        return _stable(sys, K, h, _margin(margin, h, horizon))
-
-    return largest_step(ok, h_max)
-
-
-def largest_step(ok, h_max, rtol=1e-6, h_min=1e-14):
-    """Largest ``h <= h_max`` with ``ok(h)`` true, by bisection on a log scale.
-
-    ``ok`` is assumed true below some step and false above it (the sampled
-    loop's stability).  Returns 0 when no step down to ``h_min`` is ok.
-    """
-    if ok(h_max):
-        return h_max
-    hi = h = h_max
-    while not ok(h):
-        hi = h
-        h /= 4.0
-        if h < h_min:
-            return 0.0
-    lo = h
-    for _ in range(80):
-        mid = np.sqrt(lo * hi)
-        if ok(mid):
-            lo = mid
-        else:
-            hi = mid
-        if hi / lo < 1.0 + rtol:
-            break
-    return lo
-
-
-def digital_gain_limit(sys, gain, h, horizon=0.0, actuation=None, margin=None,
-                       scales=None):
-    """How much of a feedback gain a digital loop at step ``h`` can have.
-
-    Scales the whole gain by ``s`` and finds the largest ``s`` for which the
-    sampled loop is as stable as the continuous one (see
-    :func:`critical_step`, same ``margin``), at the largest weight on ``[0, T]``.
-
-    Returns
-    -------
-    dict
-        ``scale`` (largest stable scale, 0 if none on the scan),
-        ``gain`` (``scale`` times the actuated gain rows), ``scan``
-        (``(scales, rho_digital, rho_continuous)`` arrays).
-    """
-    A, B = np.asarray(sys.A, float), np.asarray(sys.B, float)
-    actuation = _default_actuation(B, actuation)
-    K, rate = _act_gain(gain, actuation)
-    K = K * max(1.0, float(np.exp(rate * horizon)))
-    if scales is None:
-        scales = np.logspace(-6, 3, 361)
-    margin = _margin(margin, float(h), horizon)
-    Ad, Bd = _zoh(A, B, float(h))
-    rd = np.array([_rho(Ad - s * Bd @ K) for s in scales])
-    rc = np.array([float(np.max(np.abs(np.exp(np.linalg.eigvals(A - s * B @ K) * h))))
-                   for s in scales])
-    ok = rd <= np.maximum(1.0, rc) * (1.0 + margin)
-    best = 0.0
-    if ok.any():
-        i = int(np.max(np.nonzero(ok)[0]))
-        best = float(scales[i])
-        if i + 1 < len(scales):   # refine between the last stable and the next scale
-            lo, hi = best, float(scales[i + 1])
-            for _ in range(60):
-                mid = np.sqrt(lo * hi)
-                if _stable(sys, mid * K, h, margin):
-                    lo = mid
-                else:
-                    hi = mid
-                if hi / lo < 1.0 + 1e-6:
-                    break
-            best = lo
-    return {"scale": best, "gain": best * K, "scan": (np.asarray(scales), rd, rc)}
-
-
 # ------------------------------------------------------------------ lifted
 def lifted_conditions(sysd, gains, n=None, structured=True, tol=1e-8):
     """Lifted convergence numbers of ``u_{k+1} = u_k + L e_k`` on model ``sysd``.
@@ -348,12 +185,12 @@ def lifted_conditions(sysd, gains, n=None, structured=True, tol=1e-8):
     gains = np.asarray(gains, dtype=float)
     if gains.ndim == 2:
         if n is None:
-            raise ValueError("n is needed when gains is a single matrix")
+            raise ConfigurationError("n is needed when gains is a single matrix")
         gains = np.broadcast_to(gains, (int(n),) + gains.shape)
     n = gains.shape[0]
     p, m = C.shape[0], B.shape[1]
     if gains.shape[1:] != (m, p):
-        raise ValueError(f"gains must be (n, {m}, {p}), got {gains.shape}")
+        raise ConfigurationError(f"gains must be (n, {m}, {p}), got {gains.shape}")
     CB = C @ B
     diag_prev = np.eye(p)[None] - np.einsum("pm,nmq->npq", CB, gains)
     diag_cur = np.linalg.inv(np.eye(p)[None] + np.einsum("pm,nmq->npq", CB, gains))
@@ -386,16 +223,6 @@ def frequency_response(sysd, omega):
     n = A.shape[0]
     z = np.exp(1j * np.asarray(omega, dtype=float))
     return np.array([C @ np.linalg.solve(zk * np.eye(n) - A, B) + D for zk in z])
-
-
-def q_filter_response(q_filter, h, omega):
-    """Frequency response of a zero-phase :class:`ilc.laws.QFilter` (real, >= 0)."""
-    from scipy.signal import butter, sosfreqz
-
-    nyquist = np.pi / h
-    sos = butter(q_filter.order, q_filter.cutoff / nyquist, output="sos")
-    _, H = sosfreqz(sos, worN=np.asarray(omega, dtype=float))
-    return np.abs(H) ** 2
 
 
 def frequency_condition(sysd, gain, q=None, omega=None, lead=1):
@@ -445,26 +272,10 @@ def q_filter_matrix(q_filter, t):
     return np.asarray(q_filter(t, np.eye(n)))
 
 
-def _law_parts(law):
-    """(current-cycle gain or None, previous-cycle gain or None, shift)."""
-    from .laws import Combined, CurrentCycle, PreviousCycle
-
-    if isinstance(law, CurrentCycle):
-        return law.feedback, None, 0
-    if isinstance(law, PreviousCycle):
-        return None, law.learning, law.shift
-    if isinstance(law, Combined):
-        return law.feedback, law.learning, law.shift
-    if hasattr(law, "learning_operator"):
-        return None, None, 0
-    raise ValueError(f"no lifted model for the law {type(law).__name__} "
-                     f"(supported: CurrentCycle, PreviousCycle, Combined, NormOptimal)")
-
-
 def _gain_op(model, gain, shift):
     """Operator e(t_1..t_N) (4 ch) -> du(t_0..t_N) (m ch) of ``exp(n t) K e(t + s h)``."""
     n, m = model.n, model.m
-    K = np.asarray(gain.K, float)[model.actuation]
+    K = np.asarray(gain.K, float)[model.channels]
     lam = np.exp(gain.rate * model.t)
     # node i uses e(min(i + s, N)); node index j of e in the vector is j - 1
     src = np.minimum(np.arange(n + 1) + shift, n)
@@ -520,6 +331,7 @@ def iteration_operator(model, law, channels=(0, 1, 2, 3)):
     model : ilc.lifted.TrialModel
         Must apply the law's current-cycle feedback.
     law : ilc.laws.LearningLaw
+        Any law with :meth:`~ilc.laws.LearningLaw.lifted_parts`.
     channels : sequence of int
         Error channels of ``E`` (others are still part of the dynamics:
         ``E`` is restricted by selection, so it is exact only if the law
@@ -530,23 +342,25 @@ def iteration_operator(model, law, channels=(0, 1, 2, 3)):
     op : LinearOperator
     space : {"error", "input"}
     """
-    fb, learn, shift = _law_parts(law)
+    lp = law.lifted_parts()
+    fb = lp.stored_feedback
     if fb is not None and (model.feedback is None or not (
             np.array_equal(model.feedback.K, fb.K) and model.feedback.rate == fb.rate)):
-        raise ValueError("the trial model does not apply the law's current-cycle feedback")
+        raise ConfigurationError("the trial model does not apply the law's current-cycle "
+                                 "feedback")
     parts = []
     if fb is not None:
         parts.append(_gain_op(model, fb, 0))
-    if learn is not None:
-        parts.append(_gain_op(model, learn, shift))
-    if hasattr(law, "learning_operator"):
-        parts.append(law.learning_operator())
+    if lp.learning is not None:
+        parts.append(_gain_op(model, lp.learning, lp.shift))
+    if lp.operator is not None:
+        parts.append(lp.operator)
     L = parts[0]
     for extra in parts[1:]:
         L = L + extra
     G = model.G
     channels = list(channels)
-    if getattr(law, "q_filter", None) is None:
+    if law.q_filter is None:
         E = lf.identity(4 * model.n) - G @ L
         if channels != [0, 1, 2, 3]:
             S = _channel_select(model.n, channels)
@@ -632,11 +446,11 @@ def trial_frequency_condition(sys, gain, h, kind="current", placement="fmu", int
         Whether ``Phi`` is stable (otherwise ``sup`` certifies nothing).
     """
     A, B = np.asarray(sys.A, float), np.asarray(sys.B, float)
-    act = _default_actuation(B, actuation)
-    K = np.asarray(gain.K, float)[act]
+    act = model_actuation(sys) if actuation is None else Actuation.parse(actuation)
+    K = act.restrict(gain.K)
     Cz, S = learned_signal(gain.K, act)
     loop = (weight * K) if kind == "current" else (
-        None if stabilizer is None else np.asarray(stabilizer.K, float)[act])
+        None if stabilizer is None else act.restrict(stabilizer.K))
     m = B.shape[1]
     if loop is not None and placement == "fmu":
         Phi, Gam = lf.polynomial_hold(A - B @ loop, B, h)

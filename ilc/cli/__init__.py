@@ -1,0 +1,5 @@
+"""The ``ilc`` command line."""
+
+from .main import build_parser, main
+
+__all__ = ["main", "build_parser"]

@@ -1,0 +1,190 @@
+"""The resolved ILC problem: everything a run, a law and the analysis need, as plain data.
+
+:func:`resolve` reads the FMU's model description once (Table 1 defaults),
+designs the current-cycle feedback and samples the reference and the
+initial state; the result is frozen and picklable (numbers, numpy arrays,
+small frozen dataclasses), so it can be shipped to another process.
+"""
+
+from __future__ import annotations
+
+import copy
+from dataclasses import dataclass
+from typing import TYPE_CHECKING
+
+import numpy as np
+
+from ..analysis.lifted import TrialModel
+from ..analysis.sampled import check_sampled_loop
+from ..errors import ConfigurationError, FMUError
+from ..fmi.access import read_model
+from ..fmi.build import fmu_path
+from ..laws.operators import Gain
+from ..master.loop import DivergenceGuard
+from ..master.runner import time_grid
+from ..plant.model import upright_model
+from ..plant.vocabulary import CLOSED_LOOP, PARAMETER_NAMES, PLANT, Actuation
+from .design import feedback_gain
+from .signals import Disturbance, reference
+
+if TYPE_CHECKING:
+    from .config import Experiment, LawConfig
+
+__all__ = ["Problem", "resolve"]
+
+
+def _frozen(a) -> np.ndarray:
+    a = np.array(a, dtype=float)
+    a.setflags(write=False)
+    return a
+
+
+@dataclass(frozen=True, eq=False)
+class Problem:
+    """A resolved experiment.
+
+    Attributes
+    ----------
+    experiment : Experiment
+        What it was resolved from (for reports and ``config.json``).
+    actuation : Actuation
+    t : ndarray, shape (N+1,)
+        Node grid ``t_i = i h``.
+    design : dict
+        Design-model parameters (Table 1 from the FMU, overridden by
+        ``experiment.parameters``).
+    fmu_parameters : dict
+        What the FMU is given: the design values times ``experiment.mismatch``.
+    fmu_path : str
+        The FMU the runs use (the ClosedLoop FMU when the feedback runs
+        inside it, else the plant FMU).
+    reference : ndarray, shape (N+1, 4)
+        ``[theta1, theta2, omega1, omega2]`` reference (and its derivatives).
+    x0 : ndarray, shape (4,)
+        Initial state of every trial.
+    disturbance : Disturbance
+    feedback : Gain or None
+        The designed current-cycle feedback.
+    """
+
+    experiment: Experiment
+    actuation: Actuation
+    t: np.ndarray
+    design: dict
+    fmu_parameters: dict
+    fmu_path: str
+    reference: np.ndarray
+    x0: np.ndarray
+    disturbance: Disturbance
+    feedback: Gain | None
+
+    # --------------------------------------------------------------- views
+    @property
+    def name(self) -> str:
+        return self.experiment.name
+
+    @property
+    def law(self) -> LawConfig:
+        return self.experiment.law
+
+    @property
+    def trials(self) -> int:
+        return int(self.experiment.trials)
+
+    @property
+    def step(self) -> float:
+        return float(self.experiment.step)
+
+    @property
+    def horizon(self) -> float:
+        return float(self.experiment.horizon)
+
+    @property
+    def n_steps(self) -> int:
+        return self.t.size - 1
+
+    @property
+    def placement(self) -> str:
+        return self.experiment.placement
+
+    @property
+    def tolerance(self) -> float:
+        return float(self.experiment.tolerance)
+
+    @property
+    def interpolation(self) -> int:
+        return int(self.experiment.interpolation)
+
+    @property
+    def error_channels(self) -> tuple[int, ...]:
+        return self.actuation.error_channels
+
+    @property
+    def feedback_in_fmu(self) -> bool:
+        """Whether the feedback runs inside the ClosedLoop FMU."""
+        return self.feedback is not None and self.placement == "fmu"
+
+    # ------------------------------------------------------------- derived
+    def disturbance_signal(self, trial: int = 1) -> np.ndarray | None:
+        """The disturbance torque of trial ``trial`` (None without one)."""
+        return self.disturbance.signal(self.t, trial)
+
+    def guard(self) -> DivergenceGuard:
+        """The divergence guard of the experiment."""
+        e = self.experiment
+        return DivergenceGuard(torque_limit=e.torque_limit, growth=e.growth,
+                               channels=self.error_channels)
+
+    def trial_model(self, feedback: Gain | None | str = "problem") -> TrialModel:
+        """The linear trial model on the design model, as the master runs the trials."""
+        fb = self.feedback if feedback == "problem" else feedback
+        return TrialModel(upright_model(self.design, self.actuation), self.step, self.n_steps,
+                          fb, self.placement, self.interpolation, actuation=self.actuation)
+
+    def check_sampled_loop(self, feedback: Gain | None | str = "problem") -> float | None:
+        """Refuse a feedback sampled in the master that its step destabilises.
+
+        The same criterion as the critical step of ``ilc analyze``
+        (:mod:`ilc.analysis.sampled`), on the design model.
+        """
+        fb = self.feedback if feedback == "problem" else feedback
+        if self.placement != "master" or fb is None:
+            return None
+        try:
+            return check_sampled_loop(upright_model(self.design, self.actuation), fb,
+                                      self.step, self.horizon, self.actuation)
+        except ConfigurationError as exc:
+            raise ConfigurationError(f"{self.name}: {exc}") from None
+
+    def replace(self, **changes) -> Problem:
+        """The problem of ``experiment.replace(**changes)`` (resolved again)."""
+        return resolve(self.experiment.replace(**changes))
+
+
+def resolve(exp: Experiment) -> Problem:
+    """Resolve an experiment into a :class:`Problem` (reads the FMU's model description once)."""
+    act = exp.actuation
+    t = time_grid(exp.horizon, exp.step)
+    law = exp.law
+    in_fmu = law.feedback != "none" and exp.placement == "fmu"
+    path = str(exp.fmu) if exp.fmu is not None else str(fmu_path(CLOSED_LOOP if in_fmu else PLANT))
+    info = read_model(path)
+    missing = [k for k in PARAMETER_NAMES if k not in info.parameters]
+    if missing:
+        raise FMUError(f"{path} declares no parameter(s) {', '.join(missing)}")
+    design = {k: info.parameters[k] for k in PARAMETER_NAMES}
+    design.update({k: float(v) for k, v in exp.parameters.items()})
+    fmu_params = dict(design)
+    for k, f in exp.mismatch.items():
+        fmu_params[k] = fmu_params[k] * float(f)
+    feedback = feedback_gain(law, design, exp.step if exp.placement == "master" else None)
+    ref = exp.reference
+    y_ref = reference(ref.kind, t, design, ref.amplitude, ref.frequency)
+    x0 = y_ref[0] if exp.x0 is None else exp.x0
+    d = exp.disturbance
+    return Problem(experiment=copy.deepcopy(exp), actuation=act, t=_frozen(t), design=design,
+                   fmu_parameters=fmu_params, fmu_path=path, reference=_frozen(y_ref),
+                   x0=_frozen(x0),
+                   disturbance=Disturbance(d.kind, float(d.amplitude), float(d.frequency),
+                                           float(d.phase), float(d.variation), int(d.seed)),
+                   feedback=feedback)

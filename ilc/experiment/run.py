@@ -1,0 +1,130 @@
+"""Run a resolved problem on its FMU: the runner, the law, the trials, the metrics."""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+from typing import TYPE_CHECKING
+
+import numpy as np
+
+from ..laws.base import LearningLaw, law_class
+from ..master.loop import RunResult, run_ilc
+from ..master.runner import TrialRunner
+from .metrics import TrialMetrics, summary, trial_metrics
+from .problem import Problem
+
+if TYPE_CHECKING:
+    from .config import Experiment
+
+__all__ = ["ExperimentResult", "build_law", "make_runner", "run_experiment",
+           "verify_feedforward"]
+
+
+def build_law(problem: Problem) -> LearningLaw:
+    """The learning law of a problem, found in the law registry by ``law.type``."""
+    return law_class(problem.law.type).from_problem(problem)
+
+
+def make_runner(problem: Problem, feedback="problem", tolerance: float | None = None
+                ) -> TrialRunner:
+    """The :class:`~ilc.master.TrialRunner` of a problem (the caller closes it).
+
+    ``feedback`` overrides the problem's (e.g. a law's own); ``tolerance``
+    the experiment's FMU tolerance.
+    """
+    fb = problem.feedback if feedback == "problem" else feedback
+    return TrialRunner(problem.fmu_path, problem.t, problem.x0,
+                       parameters=problem.fmu_parameters, feedback=fb,
+                       placement=problem.placement, actuation=problem.actuation,
+                       tolerance=problem.tolerance if tolerance is None else tolerance,
+                       interpolation=problem.interpolation)
+
+
+@dataclass
+class ExperimentResult:
+    """A problem, its run and its per-trial metrics.
+
+    Attributes
+    ----------
+    problem : Problem
+    run : RunResult
+        The records (every completed trial), why it stopped, timings.
+    metrics : list of TrialMetrics
+        One per completed trial: ``max_abs_error`` (Errors 1-4 of eq.
+        18-19), ``rms_error``, ``max_tau``, ``reached``.
+    summary : dict
+        Convergence summary (:func:`ilc.experiment.metrics.summary`).
+    law : str
+        Description of the law that ran.
+    """
+
+    problem: Problem
+    run: RunResult
+    metrics: list[TrialMetrics]
+    summary: dict
+    law: str
+
+    @property
+    def experiment(self) -> Experiment:
+        return self.problem.experiment
+
+    @property
+    def records(self):
+        return self.run.records
+
+    def to_json(self) -> dict:
+        """JSON-ready metrics (``metrics.json`` of ``ilc run``)."""
+        return {"name": self.problem.name, "law": self.law, "stopped": self.run.stopped,
+                "completed_trials": self.run.completed,
+                "wall_time_s": self.run.wall_time, "step_time_s": self.run.step_time,
+                "summary": self.summary, "per_trial": [m.to_dict() for m in self.metrics]}
+
+
+def run_experiment(experiment: Experiment | Problem, progress=None,
+                   law: LearningLaw | None = None) -> ExperimentResult:
+    """Run an experiment (or a resolved problem) on its FMU.
+
+    Parameters
+    ----------
+    experiment : Experiment or Problem
+        An experiment is resolved first.
+    progress : callable(record), optional
+        Called after each completed trial.
+    law : LearningLaw, optional
+        Overrides the law built from the problem; its ``feedback`` is the one
+        applied.
+
+    Returns
+    -------
+    ExperimentResult
+
+    Raises
+    ------
+    ConfigurationError
+        Before any trial, when a feedback sampled in the master is unstable
+        at the step (:meth:`Problem.check_sampled_loop`).
+    """
+    problem = experiment if isinstance(experiment, Problem) else experiment.resolve()
+    if law is None:
+        law = build_law(problem)
+    problem.check_sampled_loop(law.feedback)
+    e = problem.experiment
+    with make_runner(problem, law.feedback) as runner:
+        run = run_ilc(runner, law, problem.reference, problem.trials,
+                      disturbance=problem.disturbance_signal, guard=problem.guard(),
+                      progress=progress)
+    metrics = [trial_metrics(r, tuple(e.target)) for r in run.records]
+    summ = summary(metrics, problem.error_channels, e.threshold, tuple(e.target))
+    return ExperimentResult(problem, run, metrics, summ, law.describe())
+
+
+def verify_feedforward(problem: Problem, u_ff, tolerance: float = 1e-12) -> list[float]:
+    """Max |Error 1..4| of one trial of ``u_ff`` re-simulated at a tight tolerance.
+
+    The problem's current-cycle feedback is active, as during learning: this
+    is the accuracy of the learned input independent of the learning runs'
+    integrator tolerance.
+    """
+    with make_runner(problem, tolerance=tolerance) as runner:
+        rec = runner.run_trial(u_ff, problem.reference, problem.disturbance_signal(1))
+    return np.max(np.abs(rec.error), axis=0).tolist()

@@ -1,0 +1,311 @@
+"""One way into an FMU: its model description, its extracted folder and its instances.
+
+:func:`read_model` reads a model description once (:class:`ModelInfo`:
+variables, value references, parameter defaults, capabilities).
+:class:`FMU` extracts an FMU once and makes instances from it: fmpy's
+:class:`~fmpy.fmi2.FMU2Slave` and :class:`~fmpy.fmi2.FMU2Model` set up and
+initialised (:meth:`FMU.slave`, :meth:`FMU.model`), the master's
+co-simulation fast path (:meth:`FMU.cosimulation`, :class:`CoSimulation`)
+and the model-exchange right-hand side (:meth:`FMU.model_exchange`,
+:class:`ModelExchange`).  Tests, benchmarks and importer runners use it too.
+"""
+
+from __future__ import annotations
+
+import ctypes
+import shutil
+import tempfile
+from dataclasses import dataclass
+from pathlib import Path
+
+import numpy as np
+
+from ..errors import ConfigurationError, FMUError
+from ..plant.vocabulary import INPUT_NAMES, N_STATES, STATE_NAMES
+
+__all__ = ["ModelInfo", "read_model", "FMU", "CoSimulation", "ModelExchange"]
+
+
+@dataclass(frozen=True)
+class ModelInfo:
+    """What a model description says, read once.
+
+    Attributes
+    ----------
+    path : str
+    model_description : fmpy.model_description.ModelDescription
+    value_references : dict
+        ``{name: value reference}`` of every variable.
+    types : dict
+        ``{name: "Real" | "Integer" | ...}``.
+    parameters : dict
+        Start values of the real parameters.
+    can_interpolate : bool
+        Co-simulation ``canInterpolateInputs``.
+    """
+
+    path: str
+    model_description: object
+    value_references: dict
+    types: dict
+    parameters: dict
+    can_interpolate: bool
+
+    def has(self, *names: str) -> bool:
+        """Whether the FMU declares every one of ``names``."""
+        return all(n in self.value_references for n in names)
+
+    def vr(self, names) -> list[int]:
+        """Value references of ``names``; an error naming the missing ones."""
+        missing = [n for n in names if n not in self.value_references]
+        if missing:
+            raise ConfigurationError(f"{self.path} has no variable(s) {', '.join(missing)}")
+        return [self.value_references[n] for n in names]
+
+
+def read_model(path) -> ModelInfo:
+    """Read the model description of an FMU file or extracted folder."""
+    from fmpy import read_model_description
+
+    path = str(path)
+    if not Path(path).exists():
+        raise FMUError(f"FMU not found: {path}")
+    try:
+        md = read_model_description(path)
+    except Exception as exc:   # fmpy raises plain exceptions for broken archives
+        raise FMUError(f"cannot read the model description of {path}: {exc}") from None
+    variables = md.modelVariables
+    cs = md.coSimulation
+    return ModelInfo(
+        path=path, model_description=md,
+        value_references={v.name: v.valueReference for v in variables},
+        types={v.name: v.type for v in variables},
+        parameters={v.name: float(v.start) for v in variables
+                    if v.causality == "parameter" and v.type == "Real"},
+        can_interpolate=bool(cs is not None and getattr(cs, "canInterpolateInputs", False)))
+
+
+class FMU:
+    """An FMU extracted once, and the instances made from it.
+
+    Parameters
+    ----------
+    path : str or Path
+        The ``.fmu`` file, or a folder it was extracted into.
+    folder : str or Path, optional
+        Where to extract it (default: a new temporary folder, removed by
+        :meth:`close`).
+    info : ModelInfo, optional
+        Its model description, when already read.
+    """
+
+    def __init__(self, path, folder=None, info: ModelInfo | None = None):
+        from fmpy import extract
+
+        self.path = str(path)
+        self.info = info or read_model(self.path)
+        self.md = self.info.model_description
+        self.name = self.md.modelName
+        if Path(self.path).is_dir():
+            self.dir, self._owned = self.path, False
+        else:
+            target = str(folder) if folder is not None else tempfile.mkdtemp(prefix="ilc-fmu-")
+            self.dir, self._owned = extract(self.path, target), folder is None
+        self.var = {v.name: v for v in self.md.modelVariables}
+        self.vr = {n: r for n, r in self.info.value_references.items()
+                   if self.info.types[n] == "Real"}
+        self.ivr = {n: r for n, r in self.info.value_references.items()
+                    if self.info.types[n] == "Integer"}
+        self.params = dict(self.info.parameters)
+
+    def _slave(self, instance_name):
+        from fmpy.fmi2 import FMU2Slave
+
+        if self.md.coSimulation is None:
+            raise FMUError(f"{self.path} has no co-simulation interface")
+        s = FMU2Slave(guid=self.md.guid, unzipDirectory=self.dir,
+                      modelIdentifier=self.md.coSimulation.modelIdentifier,
+                      instanceName=instance_name or self.name)
+        s.instantiate()
+        return s
+
+    def _initialise(self, inst, params, tolerance, start_time):
+        inst.setupExperiment(tolerance=tolerance, startTime=start_time)
+        inst.enterInitializationMode()
+        if params:
+            inst.setReal([self.vr[k] for k in params], [float(v) for v in params.values()])
+        inst.exitInitializationMode()
+
+    def slave(self, params=None, tolerance=None, start_time=0.0, instance_name=None):
+        """An instantiated, initialised co-simulation instance (fmpy ``FMU2Slave``)."""
+        s = self._slave(instance_name)
+        self._initialise(s, params, tolerance, start_time)
+        return s
+
+    def model(self, params=None, instance_name=None):
+        """An instantiated model-exchange instance in continuous-time mode (``FMU2Model``)."""
+        from fmpy.fmi2 import FMU2Model
+
+        if self.md.modelExchange is None:
+            raise FMUError(f"{self.path} does not support model exchange")
+        m = FMU2Model(guid=self.md.guid, unzipDirectory=self.dir,
+                      modelIdentifier=self.md.modelExchange.modelIdentifier,
+                      instanceName=instance_name or self.name + "_me")
+        m.instantiate()
+        self._initialise(m, params, None, 0.0)
+        m.enterContinuousTimeMode()
+        return m
+
+    def cosimulation(self, instance_name="ilc") -> CoSimulation:
+        """The master's co-simulation fast path (instantiated, not initialised)."""
+        return CoSimulation(self, self._slave(instance_name))
+
+    def model_exchange(self, params=None) -> ModelExchange:
+        """The plant's right-hand side and Jacobian through model exchange."""
+        return ModelExchange(self, params)
+
+    def steps_counter(self):
+        """Value reference of the internal-step counter, if the FMU exposes one."""
+        for name, vr in self.ivr.items():
+            if "step" in name and "reject" not in name:
+                return vr
+        return None
+
+    def close(self):
+        """Remove the extracted files (when this object extracted them)."""
+        if self._owned:
+            shutil.rmtree(self.dir, ignore_errors=True)
+            self._owned = False
+
+    def __enter__(self):
+        return self
+
+    def __exit__(self, *exc):
+        self.close()
+
+
+class CoSimulation:
+    """One co-simulation instance with the stepping loops' fast FMI calls.
+
+    The loops call four FMI functions through fresh ctypes function objects
+    of the already loaded library, without argtypes: every argument is passed
+    as a prebuilt ctypes object, which skips ctypes' per-call argument
+    conversion (about 3x cheaper per call).
+
+    Attributes
+    ----------
+    fmu : FMU
+    slave : fmpy.fmi2.FMU2Slave
+    c : ctypes.c_void_p
+        The component.
+    setReal, getReal, setDer, doStep : ctypes functions
+    """
+
+    def __init__(self, fmu: FMU, slave):
+        self.fmu, self.slave = fmu, slave
+        self.path = fmu.path
+        self.can_interpolate = fmu.info.can_interpolate
+        dll = slave.dll
+        lib = ctypes.CDLL(dll._name, handle=dll._handle)
+        self.c = ctypes.c_void_p(slave.component)
+        self.setReal = lib.fmi2SetReal
+        self.getReal = lib.fmi2GetReal
+        self.setDer = lib.fmi2SetRealInputDerivatives
+        self.doStep = lib.fmi2DoStep
+        for fn in (self.setReal, self.getReal, self.setDer, self.doStep):
+            fn.restype = ctypes.c_int
+        self.closed = False
+
+    def vr(self, names) -> list[int]:
+        """Value references of ``names`` (an error naming missing ones)."""
+        return self.fmu.info.vr(names)
+
+    def close(self):
+        """Terminate and free the instance, then the extracted files."""
+        if self.closed:
+            return
+        self.closed = True
+        try:
+            self.slave.terminate()
+        except Exception:  # an instance in the error state cannot terminate; free it anyway
+            pass
+        self.slave.freeInstance()
+        self.fmu.close()
+
+
+class ModelExchange:
+    """Model-exchange access to the plant FMU's right-hand side.
+
+    Instantiates the FMU once (continuous-time mode) and then evaluates
+    ``f(x, u)`` with ``setTime``, ``setContinuousStates``, ``setReal`` and
+    ``getDerivatives``; :meth:`jacobian` uses ``fmi2GetDirectionalDerivative``.
+    Use as a context manager or call :meth:`close`.
+
+    Parameters
+    ----------
+    fmu : FMU
+    params : dict, optional
+        Parameter values set in initialisation mode (any FMU parameter).
+    """
+
+    def __init__(self, fmu: FMU, params=None):
+        md = fmu.md
+        for name in STATE_NAMES + INPUT_NAMES:
+            if name not in fmu.vr:
+                raise FMUError(f"FMU {fmu.path} has no variable {name!r}")
+        for name in params or {}:
+            if name not in fmu.vr:
+                raise ConfigurationError(f"FMU {fmu.path} has no parameter {name!r}")
+        self.state_names = [d.variable.derivative.name for d in md.derivatives]
+        if self.state_names != list(STATE_NAMES):
+            raise FMUError(f"FMU states are {self.state_names}, expected {list(STATE_NAMES)}")
+        self.fmu = fmu
+        self._deriv_vr = [d.variable.valueReference for d in md.derivatives]
+        self._state_vr = [fmu.vr[n] for n in STATE_NAMES]
+        self._input_vr = [fmu.vr[n] for n in INPUT_NAMES]
+        self.provides_directional_derivative = bool(
+            md.modelExchange.providesDirectionalDerivative)
+        self._model = fmu.model(params, instance_name="linearize")
+        self._closed = False
+
+    def derivatives(self, x, u, t=0.0) -> np.ndarray:
+        """``f(x, u)`` from ``fmi2GetDerivatives`` (``u``: both torques)."""
+        m = self._model
+        m.setTime(float(t))
+        m.setContinuousStates((ctypes.c_double * N_STATES)(*np.asarray(x, float).ravel()),
+                              N_STATES)
+        m.setReal(self._input_vr, [float(v) for v in u])
+        dx = (ctypes.c_double * N_STATES)()
+        m.getDerivatives(dx, N_STATES)
+        return np.array(dx[:])
+
+    def jacobian(self, x=None, u=None, t=0.0) -> tuple[np.ndarray, np.ndarray]:
+        """``A`` and ``B`` (both torques) from ``fmi2GetDirectionalDerivative``."""
+        if not self.provides_directional_derivative:
+            raise FMUError(f"{self.fmu.path} does not provide directional derivatives")
+        x = np.zeros(N_STATES) if x is None else x
+        u = np.zeros(len(INPUT_NAMES)) if u is None else u
+        self.derivatives(x, u, t)  # sets the operating point
+        known = self._state_vr + self._input_vr
+        J = np.zeros((N_STATES, len(known)))
+        for j in range(len(known)):
+            seed = np.zeros(len(known))
+            seed[j] = 1.0
+            J[:, j] = self._model.getDirectionalDerivative(self._deriv_vr, known, list(seed))
+        return J[:, :N_STATES], J[:, N_STATES:]
+
+    def close(self):
+        """Free the instance and the extracted files."""
+        if not self._closed:
+            self._closed = True
+            try:
+                self._model.terminate()
+                self._model.freeInstance()
+            finally:
+                self.fmu.close()
+
+    def __enter__(self):
+        return self
+
+    def __exit__(self, *exc):
+        self.close()

@@ -1,0 +1,16 @@
+"""Learning laws: trial records, operators, the law protocol and its registry.
+
+Importing this package registers the laws shipped with it: ``current``,
+``previous``, ``combined``, ``paper-steps``, ``none`` and ``norm-optimal``.
+"""
+
+from .base import LAWS, LearningLaw, LiftedParts, law_class, law_types, register_law
+from .classic import Combined, CurrentCycle, PaperSteps, PreviousCycle, Repeat
+from .norm_optimal import NormOptimal, RiccatiSolver
+from .operators import PD, D, Gain, P, QFilter, gain_matrix, shifted
+from .record import TrialRecord
+
+__all__ = ["TrialRecord", "Gain", "P", "D", "PD", "QFilter", "gain_matrix", "shifted",
+           "LearningLaw", "LiftedParts", "LAWS", "register_law", "law_class", "law_types",
+           "PreviousCycle", "CurrentCycle", "Combined", "PaperSteps", "Repeat", "NormOptimal",
+           "RiccatiSolver"]

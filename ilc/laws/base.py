@@ -1,0 +1,153 @@
+"""The learning-law protocol and the registry the configuration finds laws in.
+
+A law is one class: ``update(record)`` returns the next trial's
+feedforward, ``lifted_parts()`` says what the convergence analysis needs of
+it, ``options`` lists its configuration keys (``[law]`` keys beside the
+feedback and the Q-filter) with their defaults, ``validate_options`` checks
+them and ``from_problem`` builds the law for a resolved problem.  Registered
+with :func:`register_law`, it is usable from TOML, ``ilc run --law`` and
+``ilc analyze`` without touching another file.
+
+A law may carry a current-cycle operator (``law.feedback``) that the trial
+runner applies *during* the trial, continuously inside the ClosedLoop FMU or
+sampled in the master; ``record.u_fb`` is what it applied.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+from typing import TYPE_CHECKING, Any, ClassVar
+
+import numpy as np
+
+from ..errors import ConfigurationError
+from .operators import Gain, QFilter
+
+if TYPE_CHECKING:   # the problem is built above this layer
+    from ..experiment.problem import Problem
+    from .record import TrialRecord
+
+__all__ = ["LiftedParts", "LearningLaw", "LAWS", "register_law", "law_class", "law_types"]
+
+
+@dataclass(frozen=True)
+class LiftedParts:
+    """What the lifted analysis needs of a law (its update from trial k's error).
+
+    Attributes
+    ----------
+    stored_feedback : Gain or None
+        Current-cycle operator whose applied torque is stored into the next
+        feedforward (``u_{k+1} = u_k + L e_k(t)``).
+    learning : Gain or None
+        Previous-cycle operator ``L`` of ``u_{k+1} = u_k + L e_k(t + s h)``.
+    shift : int
+        ``s`` of ``learning``.
+    operator : LinearOperator or None
+        Any other learning operator ``e(t_1..t_N) -> du(t_0..t_N)`` (norm-optimal).
+    """
+
+    stored_feedback: Gain | None = None
+    learning: Gain | None = None
+    shift: int = 0
+    operator: Any = None
+
+    @property
+    def kind(self) -> str | None:
+        """``"current"``, ``"previous"`` or None: which Arimoto condition applies."""
+        if self.stored_feedback is not None:
+            return "current"
+        return "previous" if self.learning is not None else None
+
+    @property
+    def condition_gain(self) -> Gain | None:
+        """The gain the continuous and lifted conditions are evaluated for."""
+        return self.stored_feedback if self.stored_feedback is not None else self.learning
+
+
+class LearningLaw:
+    """Base class of the learning laws (see the module docstring for the protocol).
+
+    Attributes
+    ----------
+    type : str
+        Registry key (``law.type`` of an experiment).
+    options : dict
+        Configuration keys of the law and their defaults.
+    needs_feedback : bool
+        Whether the law stores a current-cycle feedback (it then needs one).
+    feedback : Gain or None
+        Current-cycle operator the runner applies during each trial.
+    q_filter : QFilter or None
+        Robustness filter applied to the updated feedforward.
+    """
+
+    type: ClassVar[str] = ""
+    options: ClassVar[dict[str, Any]] = {}
+    needs_feedback: ClassVar[bool] = False
+    feedback: Gain | None = None
+    q_filter: QFilter | None = None
+    name = "law"
+
+    @classmethod
+    def validate_options(cls, options: dict[str, Any], channels: tuple[int, ...]) -> None:
+        """Check the law's options (``channels``: the actuated torques); raise naming the key."""
+
+    @classmethod
+    def from_problem(cls, problem: Problem) -> LearningLaw:
+        """The law of a resolved problem (its options, feedback and Q-filter)."""
+        raise NotImplementedError
+
+    def reset(self) -> None:
+        """Forget any memory kept between trials (before a new run)."""
+
+    def update(self, record: TrialRecord) -> np.ndarray:
+        """Next trial's feedforward, shape (N+1, 2), from a :class:`TrialRecord`."""
+        raise NotImplementedError
+
+    def lifted_parts(self) -> LiftedParts:
+        """What the lifted analysis needs of this law."""
+        raise ConfigurationError(f"no lifted model for the law {self.type or self.name!r}")
+
+    def error_weights(self) -> np.ndarray:
+        """Per-channel weights of the error norm the law's guarantee is stated in."""
+        return np.ones(4)
+
+    def model_guarantee(self, steps: int = 60) -> dict | None:
+        """What the law promises on its own linear model (None: nothing beyond the conditions)."""
+        return None
+
+    def _finish(self, record: TrialRecord, u: np.ndarray) -> np.ndarray:
+        if self.q_filter is not None:
+            u = self.q_filter(record.t, u)
+        return u
+
+    def describe(self) -> str:
+        """Short human-readable description."""
+        return self.name
+
+
+#: the registered laws: ``{type: class}``
+LAWS: dict[str, type[LearningLaw]] = {}
+
+
+def register_law(cls: type[LearningLaw]) -> type[LearningLaw]:
+    """Class decorator: make a law available under ``cls.type``."""
+    if not cls.type or cls.type in LAWS:
+        raise ValueError(f"law type {cls.type!r} is empty or registered twice")
+    LAWS[cls.type] = cls
+    return cls
+
+
+def law_class(name: str) -> type[LearningLaw]:
+    """The law registered as ``name`` (a :class:`ConfigurationError` naming the known ones)."""
+    try:
+        return LAWS[name]
+    except (KeyError, TypeError):
+        raise ConfigurationError(f"law.type must be one of {', '.join(LAWS)}; "
+                                 f"got {name!r}") from None
+
+
+def law_types() -> tuple[str, ...]:
+    """The registered law types, in registration order."""
+    return tuple(LAWS)

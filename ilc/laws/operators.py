@@ -1,0 +1,176 @@
+"""Learning and feedback operators: gains ``exp(n t) K e`` and the Q-filter.
+
+Torque channels are ordered ``[tau_pivot, tau_motor]``, errors
+``e = x_ref - x`` as ``[e1, e2, e3, e4]`` (positions, then velocities).
+:func:`gain_matrix` is the one parser of per-channel gains (a number, a
+``[pivot, motor]`` pair or a 2x2 matrix), used by the operators and the
+experiment configuration alike.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+
+from ..errors import ConfigurationError
+from ..plant.vocabulary import N_INPUTS, N_STATES
+
+__all__ = ["gain_matrix", "Gain", "P", "D", "PD", "QFilter", "shifted"]
+
+
+def gain_matrix(name: str, value) -> np.ndarray:
+    """A 2x2 per-channel gain from a number, a ``[pivot, motor]`` pair or a 2x2 matrix.
+
+    Raises
+    ------
+    ConfigurationError
+        Naming ``name`` when the value has another shape or is not finite.
+    """
+    what = f"{name} must be a number, a [pivot, motor] pair or a 2x2 matrix"
+    try:
+        arr = np.asarray(value, dtype=float)
+    except (TypeError, ValueError):
+        raise ConfigurationError(f"{what}, got {value!r}") from None
+    if arr.ndim == 0:
+        arr = arr * np.eye(N_INPUTS)
+    elif arr.shape == (N_INPUTS,):
+        arr = np.diag(arr)
+    elif arr.shape != (N_INPUTS, N_INPUTS):
+        raise ConfigurationError(f"{what}, got shape {arr.shape}")
+    if not np.all(np.isfinite(arr)):
+        raise ConfigurationError(f"{name} must be finite, got {value!r}")
+    return arr
+
+
+class Gain:
+    """Learning or feedback operator ``(L e)(t) = exp(n t) * K e(t)``.
+
+    Parameters
+    ----------
+    K : array_like, shape (2, 4)
+        Gain from the errors ``[e1, e2, e3, e4]`` (positions, velocities)
+        to the torques ``[tau_pivot, tau_motor]``.
+    rate : float, optional
+        Exponent ``n`` of the variable gain ``lambda(t) = exp(n t)``
+        (eq. 10); 0 gives a constant gain.
+    """
+
+    def __init__(self, K, rate: float = 0.0):
+        K = np.asarray(K, dtype=float)
+        if K.shape != (N_INPUTS, N_STATES):
+            raise ConfigurationError(f"K must have shape (2, 4), got {K.shape}")
+        if not np.all(np.isfinite(K)):
+            raise ConfigurationError("K must be finite")
+        rate = float(rate)
+        if not np.isfinite(rate):
+            raise ConfigurationError("rate must be finite")
+        self.K = K
+        self.rate = rate
+
+    @property
+    def Kp(self) -> np.ndarray:
+        """Gain on the position errors (2x2)."""
+        return self.K[:, :2]
+
+    @property
+    def Kd(self) -> np.ndarray:
+        """Gain on the velocity errors (2x2)."""
+        return self.K[:, 2:]
+
+    def is_diagonal(self) -> bool:
+        """True when each torque acts on its own joint's errors only."""
+        off = ~np.eye(N_INPUTS, dtype=bool)
+        return not (np.any(self.Kp[off]) or np.any(self.Kd[off]))
+
+    def weight(self, t):
+        """The variable gain ``lambda(t) = exp(n t)``."""
+        return np.exp(self.rate * np.asarray(t, dtype=float))
+
+    def __call__(self, t, e) -> np.ndarray:
+        """Apply the operator to error samples ``e`` (shape (..., 4)) at times ``t``."""
+        e = np.asarray(e, dtype=float)
+        return self.weight(t)[..., None] * (e @ self.K.T)
+
+    def __eq__(self, other) -> bool:
+        return (isinstance(other, Gain) and np.array_equal(self.K, other.K)
+                and self.rate == other.rate)
+
+    __hash__ = None
+
+    def __repr__(self) -> str:
+        return f"Gain(K={self.K.tolist()}, rate={self.rate})"
+
+
+def P(Kp, rate: float = 0.0) -> Gain:
+    """P-type operator: ``exp(n t) Kp (theta_ref - theta)``."""
+    return PD(Kp, 0.0, rate)
+
+
+def D(Kd, rate: float = 0.0) -> Gain:
+    """D-type operator: ``exp(n t) Kd (omega_ref - omega)`` (eq. 8, 10)."""
+    return PD(0.0, Kd, rate)
+
+
+def PD(Kp, Kd, rate: float = 0.0) -> Gain:
+    """PD-type operator ``exp(n t) (Kp e + Kd de/dt)`` (eq. 9).
+
+    ``Kp`` and ``Kd`` are numbers, ``[pivot, motor]`` diagonals or 2x2
+    matrices mapping joint errors to ``[tau_pivot, tau_motor]``.
+    """
+    return Gain(np.hstack([gain_matrix("Kp", Kp), gain_matrix("Kd", Kd)]), rate)
+
+
+class QFilter:
+    """Zero-phase low-pass Q-filter (Butterworth, applied forward and backward).
+
+    Parameters
+    ----------
+    cutoff : float
+        Cut-off frequency in rad/s (of each pass).
+    order : int, optional
+        Butterworth order of each pass.
+    """
+
+    def __init__(self, cutoff: float, order: int = 2):
+        cutoff = float(cutoff)
+        if not (np.isfinite(cutoff) and cutoff > 0):
+            raise ConfigurationError(f"Q-filter cutoff must be a positive frequency, "
+                                     f"got {cutoff}")
+        if int(order) != order or order < 1:
+            raise ConfigurationError(f"Q-filter order must be a positive integer, got {order}")
+        self.cutoff = cutoff
+        self.order = int(order)
+
+    def sos(self, h: float) -> np.ndarray:
+        """Second-order sections of one pass at step ``h``."""
+        from scipy.signal import butter
+
+        nyquist = np.pi / h
+        if self.cutoff >= nyquist:
+            raise ConfigurationError(f"Q-filter cutoff {self.cutoff} rad/s is above the "
+                                     f"Nyquist frequency {nyquist:.4g} rad/s of the step h={h}")
+        return butter(self.order, self.cutoff / nyquist, output="sos")
+
+    def __call__(self, t, u) -> np.ndarray:
+        from scipy.signal import sosfiltfilt
+
+        return sosfiltfilt(self.sos(float(t[1] - t[0])), u, axis=0)
+
+    def response(self, h: float, omega) -> np.ndarray:
+        """Frequency response (real, >= 0) of the forward-backward filter, ``omega`` in rad/sample."""
+        from scipy.signal import sosfreqz
+
+        _, H = sosfreqz(self.sos(h), worN=np.asarray(omega, dtype=float))
+        return np.abs(H) ** 2
+
+    def __repr__(self) -> str:
+        return f"QFilter(cutoff={self.cutoff}, order={self.order})"
+
+
+def shifted(e: np.ndarray, shift: int) -> np.ndarray:
+    """``e(t + shift*h)`` on the grid, holding the last sample at the end."""
+    if shift == 0:
+        return e
+    out = np.empty_like(e)
+    out[:-shift] = e[shift:]
+    out[-shift:] = e[-1]
+    return out

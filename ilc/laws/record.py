@@ -1,0 +1,88 @@
+"""The node-sampled traces of one trial."""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+
+import numpy as np
+
+from ..errors import ConfigurationError
+from ..plant.vocabulary import N_INPUTS, N_STATES
+
+__all__ = ["TrialRecord"]
+
+
+def _as_trace(name, value, n_rows, n_cols):
+    arr = np.asarray(value, dtype=float)
+    if arr.shape != (n_rows, n_cols):
+        raise ConfigurationError(f"{name} must have shape ({n_rows}, {n_cols}), got {arr.shape}")
+    return arr
+
+
+@dataclass
+class TrialRecord:
+    """Node-sampled traces of one trial.
+
+    A trial samples every signal on the node grid ``t_i = i*h``, ``i = 0..N``.
+    The tracking error ``e = y_ref - y`` holds the position errors (Error 1,
+    2 of eq. 18) in columns 0, 1 and the velocity errors (Error 3, 4 of
+    eq. 19) in columns 2, 3.
+
+    Parameters
+    ----------
+    t : ndarray, shape (N+1,)
+        Time grid ``t_i = i*h``.
+    u_ff : ndarray, shape (N+1, 2)
+        Feedforward used in this trial (``[tau_pivot, tau_motor]``).
+    tau : ndarray, shape (N+1, 2)
+        Torques applied to the plant (feedforward + feedback + disturbance).
+    y : ndarray, shape (N+1, 4)
+        Outputs ``[theta1, theta2, omega1, omega2]``.
+    y_ref : ndarray, shape (N+1, 4)
+        Reference for ``y``.
+    disturbance : ndarray, shape (N+1, 2), optional
+        Disturbance torque included in ``tau`` (zeros by default).
+    trial : int
+        Trial index, counted from 1.
+    error : ndarray, shape (N+1, 4)
+        ``y_ref - y`` (computed).
+    """
+
+    t: np.ndarray
+    u_ff: np.ndarray
+    tau: np.ndarray
+    y: np.ndarray
+    y_ref: np.ndarray
+    disturbance: np.ndarray | None = None
+    trial: int = 1
+    error: np.ndarray = field(init=False)
+
+    def __post_init__(self):
+        self.t = np.asarray(self.t, dtype=float)
+        if self.t.ndim != 1 or self.t.size < 2:
+            raise ConfigurationError("t must be a 1-D time grid with at least two nodes")
+        n = self.t.size
+        self.u_ff = _as_trace("u_ff", self.u_ff, n, N_INPUTS)
+        self.tau = _as_trace("tau", self.tau, n, N_INPUTS)
+        self.y = _as_trace("y", self.y, n, N_STATES)
+        self.y_ref = _as_trace("y_ref", self.y_ref, n, N_STATES)
+        if self.disturbance is None:
+            self.disturbance = np.zeros((n, N_INPUTS))
+        else:
+            self.disturbance = _as_trace("disturbance", self.disturbance, n, N_INPUTS)
+        self.error = self.y_ref - self.y
+
+    @property
+    def h(self) -> float:
+        """Communication step size."""
+        return float(self.t[1] - self.t[0])
+
+    @property
+    def n_steps(self) -> int:
+        """Number of communication steps N."""
+        return self.t.size - 1
+
+    @property
+    def u_fb(self) -> np.ndarray:
+        """Current-cycle feedback torque applied in this trial, ``tau - u_ff - d``."""
+        return self.tau - self.u_ff - self.disturbance

@@ -1,0 +1,164 @@
+"""The ILC loop: trials with a learning law, a divergence guard, every completed trial kept."""
+
+from __future__ import annotations
+
+import time
+from dataclasses import dataclass, field
+
+import numpy as np
+
+from ..errors import ConfigurationError
+from ..laws.base import LearningLaw
+from ..laws.record import TrialRecord
+from ..plant.vocabulary import INPUT_NAMES, N_INPUTS
+from .runner import TrialError, TrialRunner
+
+__all__ = ["DivergenceGuard", "RunResult", "run_ilc"]
+
+
+@dataclass
+class DivergenceGuard:
+    """Stops a run whose trials diverge.
+
+    Parameters
+    ----------
+    torque_limit : float
+        Largest admissible applied torque magnitude (N m).
+    growth : float
+        Stop when a trial's largest error exceeds ``growth`` times the
+        smallest largest-error of the earlier trials ...
+    floor : float
+        ... and is above ``floor`` (errors at round-off level may wobble).
+    channels : tuple of int
+        Error channels watched for growth (e.g. ``(0, 2)``: the pendulum
+        only, when the wheel is free).
+    """
+
+    torque_limit: float = 1e3
+    growth: float = 10.0
+    floor: float = 1e-6
+    channels: tuple = (0, 1, 2, 3)
+
+    def __post_init__(self):
+        for name in ("torque_limit", "growth"):
+            v = float(getattr(self, name))
+            if not (np.isfinite(v) and v > 0):
+                raise ConfigurationError(f"{name} must be positive, got {v}")
+        if not (self.floor >= 0):
+            raise ConfigurationError(f"floor must be non-negative, got {self.floor}")
+
+    def check(self, record: TrialRecord, previous_max_errors) -> str | None:
+        """A message when ``record`` shows divergence, else None."""
+        k = record.trial
+        finite = np.isfinite(record.y).all(axis=1) & np.isfinite(record.tau).all(axis=1)
+        if not finite.all():
+            i = int(np.argmin(finite))
+            return f"trial {k}: NaN/Inf in the outputs or torques from t={record.t[i]:.4g} s"
+        big = np.abs(record.tau) > self.torque_limit
+        if big.any():
+            i, j = np.argwhere(big)[0]
+            return (f"trial {k}: applied torque {record.tau[i, j]:.4g} N m on channel "
+                    f"{INPUT_NAMES[j]} at t={record.t[i]:.4g} s exceeds the "
+                    f"limit {self.torque_limit:g} N m")
+        err = self.max_error(record)
+        if len(previous_max_errors):
+            best = float(np.min(previous_max_errors))
+            if err > self.growth * best and err > self.floor:
+                return (f"trial {k}: the error is growing over trials (max |error| {err:.3g}, "
+                        f"more than {self.growth:g}x the best earlier trial's {best:.3g})")
+        return None
+
+    def max_error(self, record):
+        """Largest |error| of a trial over the watched channels."""
+        return float(np.max(np.abs(record.error[:, list(self.channels)])))
+
+
+@dataclass
+class RunResult:
+    """Outcome of :func:`run_ilc`.
+
+    Attributes
+    ----------
+    records : list of TrialRecord
+        Every completed trial, in order.
+    stopped : str or None
+        Why the run stopped early (divergence or FMU failure), else None.
+    u_next : ndarray or None
+        The feedforward the law proposes after the last trial.
+    wall_time : float
+        Wall time of the whole run (s).
+    step_time : float
+        Wall time spent inside the stepping loops (s).
+    """
+
+    records: list = field(default_factory=list)
+    stopped: str = None
+    u_next: np.ndarray = None
+    wall_time: float = 0.0
+    step_time: float = 0.0
+
+    @property
+    def completed(self):
+        """Number of completed trials."""
+        return len(self.records)
+
+
+def run_ilc(runner: TrialRunner, law: LearningLaw, y_ref, n_trials: int, u0=None,
+            disturbance=None, guard: DivergenceGuard | None = None, progress=None) -> RunResult:
+    """Iterate trials: run, check, update the feedforward.
+
+    Parameters
+    ----------
+    runner : TrialRunner
+    law : LearningLaw
+        Its ``feedback`` must be the one the runner applies.
+    y_ref : ndarray, shape (N+1, 4)
+    n_trials : int
+    u0 : ndarray, shape (N+1, 2), optional
+        Feedforward of the first trial (zeros by default).
+    disturbance : ndarray (N+1, 2) or callable(trial) -> ndarray, optional
+        Disturbance torque; a callable gives a (possibly different) one
+        per trial.
+    guard : DivergenceGuard, optional
+    progress : callable(record), optional
+        Called after each completed trial.
+
+    Returns
+    -------
+    RunResult
+    """
+    if int(n_trials) != n_trials or n_trials < 1:
+        raise ConfigurationError(f"trials must be a positive integer, got {n_trials}")
+    if law.feedback != runner.feedback:
+        raise ConfigurationError("the runner does not apply the law's current-cycle feedback")
+    guard = guard or DivergenceGuard()
+    rows = runner.n + 1
+    u = np.zeros((rows, N_INPUTS)) if u0 is None else np.asarray(u0, dtype=float)
+    law.reset()
+    result = RunResult()
+    t_start = time.perf_counter()
+    step0 = runner.step_time
+    max_errors = []
+    for k in range(1, int(n_trials) + 1):
+        d = disturbance(k) if callable(disturbance) else disturbance
+        try:
+            rec = runner.run_trial(u, y_ref, d, trial=k)
+        except TrialError as exc:
+            result.stopped = f"trial {k}: {exc}"
+            break
+        msg = guard.check(rec, max_errors)
+        if msg is not None and not np.isfinite(rec.y).all():
+            result.stopped = msg   # an unusable trial is not kept
+            break
+        result.records.append(rec)
+        max_errors.append(guard.max_error(rec))
+        if progress is not None:
+            progress(rec)
+        if msg is not None:
+            result.stopped = msg
+            break
+        u = runner.actuation.apply(law.update(rec))
+        result.u_next = u
+    result.wall_time = time.perf_counter() - t_start
+    result.step_time = runner.step_time - step0
+    return result

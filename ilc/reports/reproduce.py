@@ -1,0 +1,357 @@
+"""``ilc reproduce``: the paper's three scenarios, figures and Table 2.
+
+Runs the D-type, PD-type and exponential-gain D-type closed-loop laws
+(eq. 8-10, ``Kd = 400``, ``Kp = 80``, ``n = 0.8``) on the ClosedLoop FMU
+for 20 trials of ``T = 3 s`` at 1 ms communication steps, shows progress,
+and writes into the output folder the figures (like Figs. 4-15), the
+metrics (JSON) and ``report.md`` / ``report.html`` with Table 2 beside
+the paper's values.  With ``extras`` it adds the paper's Step 1-3
+algorithm as written and the single-motor pendulum, its LQR loop both
+sampled in the master (``dlqr``) and continuous inside the ClosedLoop FMU
+(``lqr``), with their gains, poles and errors per trial side by side, and
+the interpolation study.
+"""
+
+from __future__ import annotations
+
+import json
+import sys
+import time
+from dataclasses import dataclass, field
+from pathlib import Path
+
+import numpy as np
+
+from ..analysis.sampled import critical_step
+from ..errors import ConfigurationError
+from ..experiment.config import Experiment
+from ..experiment.design import single_motor_poles
+from ..experiment.run import ExperimentResult, run_experiment, verify_feedforward
+from ..experiment.scenarios import (PAPER_SCENARIOS, PAPER_TABLE2, paper_experiment,
+                                    single_motor_experiment)
+from ..plant.model import upright_model
+from ..plant.vocabulary import ERROR_NAMES
+from .figures import scenario_figures
+from .progress import trial_printer
+from .render import Document, fmt, fmt_poles
+
+__all__ = ["reproduce", "single_motor_loops", "PAPER_FIGURES", "Reproduction"]
+
+PAPER_FIGURES = {"d-type": (4, 5, 6, 7), "pd-type": (8, 9, 10, 11),
+                 "exp-d-type": (12, 13, 14, 15)}
+VERIFY_TOLERANCE = 1e-12
+
+
+@dataclass
+class Reproduction:
+    """What :func:`reproduce` ran and measured.
+
+    Attributes
+    ----------
+    results : dict
+        ``{key: ExperimentResult}``, the paper scenarios first.
+    titles : dict
+        ``{key: title}``.
+    verified : dict
+        ``{key: max |Error 1..4|}`` of each last feedforward re-simulated at
+        tolerance 1e-12.
+    timings : dict
+        ``{key: {"trials", "wall_s", "step_loop_s"}}``.
+    interpolation : list
+        Rows of the interpolation study (``extras``).
+    summary : dict
+        What ``summary.json`` holds.
+    """
+
+    results: dict = field(default_factory=dict)
+    titles: dict = field(default_factory=dict)
+    verified: dict = field(default_factory=dict)
+    timings: dict = field(default_factory=dict)
+    interpolation: list = field(default_factory=list)
+    summary: dict = field(default_factory=dict)
+
+    def __getitem__(self, key: str) -> ExperimentResult:
+        return self.results[key]
+
+
+def _experiments(keys, changes, extras) -> dict[str, tuple[str, Experiment]]:
+    experiments = {k: (PAPER_SCENARIOS[k][0], paper_experiment(k, **changes)) for k in keys}
+    if not extras:
+        return experiments
+    experiments["paper-steps"] = (
+        "Paper's Step 1-3 algorithm as written (over the PD-type feedback as stabiliser)",
+        paper_experiment("pd-type", name="paper-steps",
+                         law=dict(type="paper-steps", learn_Kp=80.0, learn_Kd=400.0),
+                         **changes))
+    sm = dict(changes, trials=min(changes["trials"], 10))
+    experiments["single-motor"] = (
+        "Single motor: dlqr current-cycle loop in the master, FMU inertias 10 % off",
+        single_motor_experiment("single-motor", **sm))
+    experiments["single-motor-fmu"] = (
+        "Single motor: continuous LQR current-cycle loop inside the ClosedLoop FMU, "
+        "FMU inertias 10 % off", single_motor_experiment("single-motor-fmu", **sm))
+    return experiments
+
+
+def _section_text(res: ExperimentResult) -> str:
+    exp, s = res.experiment, res.summary
+    text = (f"{exp.law.type} law, feedback {exp.law.feedback} in the "
+            f"{'ClosedLoop FMU' if exp.placement == 'fmu' else 'master'}; "
+            f"{res.run.completed} trials of {exp.horizon:g} s at h = {exp.step:g} s, "
+            f"FMU tolerance {exp.tolerance:g}. "
+            f"Last trial: max position error {fmt(s.get('max_position'))} rad, "
+            f"max velocity error {fmt(s.get('max_velocity'))} rad/s; first below "
+            f"{exp.threshold:g}: position at trial {s.get('first_position_below')}, "
+            f"velocity at trial {s.get('first_velocity_below')}.")
+    if res.run.stopped:
+        text += f" Stopped early: {res.run.stopped}"
+    return text
+
+
+def _interpolation_study(changes, trials, stream) -> list:
+    print("== interpolation of the stored torque between nodes (d-type, 10 trials)",
+          file=stream, flush=True)
+    rows = []
+    for order in (0, 1, 2):
+        exp = paper_experiment("d-type", **dict(changes, trials=min(trials, 10),
+                                                interpolation=order))
+        res = run_experiment(exp)
+        m = res.summary.get("final_max_abs", [None] * 4)
+        rows.append([("hold", "linear", "quadratic")[order], res.run.completed, *m,
+                     res.run.stopped or "-"])
+        print(f"[interpolation {order}] {res.run.completed} trials, last max|E1..E4| "
+              + " ".join(f"{v:.2e}" for v in m), file=stream, flush=True)
+    return rows
+
+
+def reproduce(out="out/reproduce", trials: int = 20, horizon: float = 3.0, step: float = 1e-3,
+              keys=None, tolerance: float | None = None, verify: bool = True,
+              extras: bool = False, stream=sys.stdout) -> Reproduction:
+    """Run the paper scenarios and write figures, metrics and the report.
+
+    Parameters
+    ----------
+    out : str or Path
+    trials, horizon, step : int, float, float
+    keys : sequence of str, optional
+        Paper scenarios to run (default all three).
+    tolerance : float, optional
+        FMU integrator tolerance (default: the experiment's).
+    verify : bool
+        Re-simulate each last trial's feedforward at tolerance 1e-12.
+    extras : bool
+        Also run the Step 1-3 algorithm as written, the single-motor case
+        (loop in the master and in the FMU) and the interpolation study.
+    stream : file
+        Where progress goes.
+
+    Returns
+    -------
+    Reproduction
+    """
+    out = Path(out)
+    out.mkdir(parents=True, exist_ok=True)
+    keys = list(keys or PAPER_SCENARIOS)
+    for k in keys:
+        if k not in PAPER_SCENARIOS:
+            raise ConfigurationError(f"unknown paper scenario {k!r}; known: "
+                                     f"{', '.join(PAPER_SCENARIOS)}")
+    changes = dict(trials=trials, horizon=horizon, step=step)
+    if tolerance is not None:
+        changes["tolerance"] = tolerance
+    rep = Reproduction()
+    doc_sections = []
+    for key, (title, exp) in _experiments(keys, changes, extras).items():
+        print(f"== {title}", file=stream, flush=True)
+        problem = exp.resolve()
+        t0 = time.perf_counter()
+        res = run_experiment(problem, progress=trial_printer(key, exp.trials, stream))
+        rep.results[key], rep.titles[key] = res, title
+        rep.timings[key] = {"trials": res.run.completed, "wall_s": time.perf_counter() - t0,
+                            "step_loop_s": res.run.step_time}
+        if res.run.stopped:
+            print(f"[{key}] stopped: {res.run.stopped}", file=stream, flush=True)
+        if verify and res.records:
+            rep.verified[key] = verify_feedforward(problem, res.records[-1].u_ff,
+                                                   VERIFY_TOLERANCE)
+        figs = scenario_figures(res, out, key, title, PAPER_FIGURES.get(key))
+        doc_sections.append((title, _section_text(res), figs))
+        (out / f"{key}_metrics.json").write_text(json.dumps(
+            {"config": exp.to_dict(), **res.to_json()}, indent=2))
+    if extras:
+        rep.interpolation = _interpolation_study(changes, trials, stream)
+    loops = single_motor_loops({k: rep.results[k] for k in ("single-motor", "single-motor-fmu")
+                                if k in rep.results})
+    rep.summary = {
+        "paper_trials": sum(rep.results[k].run.completed for k in keys),
+        "paper_step_loop_s": sum(rep.results[k].run.step_time for k in keys),
+        "timings": rep.timings, "verified_max_abs": rep.verified,
+        "scenarios": {k: r.summary for k, r in rep.results.items()},
+        "stopped": {k: r.run.stopped for k, r in rep.results.items() if r.run.stopped}}
+    if loops:
+        rep.summary["single_motor_loops"] = loops
+    (out / "summary.json").write_text(json.dumps(rep.summary, indent=2))
+    _document(rep, keys, loops, doc_sections, trials).write(out)
+    print(f"wrote {out / 'report.html'} and {out / 'report.md'}", file=stream, flush=True)
+    return rep
+
+
+def _paper_loop_numbers(res: ExperimentResult) -> tuple[float, float]:
+    """Fastest pole (rad/s) and critical sampling step (s) of a scenario's feedback."""
+    p = res.problem
+    sys = upright_model(p.design, p.actuation)
+    K = p.actuation.restrict(p.feedback.K)
+    poles = np.linalg.eigvals(np.asarray(sys.A) - np.asarray(sys.B) @ K)
+    return float(np.min(poles.real)), critical_step(sys, p.feedback, p.horizon, p.actuation)
+
+
+def _document(rep: Reproduction, keys, loops, sections, trials) -> Document:
+    first = rep.results[keys[0]]
+    pole, h_crit = _paper_loop_numbers(first)
+    doc = Document("ILC of the inertia wheel inverted pendulum: reproduction of the paper's "
+                   "scenarios")
+    doc.paragraph(
+        "Iterative learning control of the inertia wheel inverted pendulum, the paper's "
+        "three closed-loop laws run as a C-source FMI 2.0 FMU stepped by fmpy (ILC master "
+        "in Python). Fully actuated reading (the paper's): tau_pivot and tau_motor are both "
+        f"actuated by the 2x2 gains. The current-cycle term of {keys[0]} has a pole at "
+        f"{fmt(pole)} rad/s; sampled, it would need a step below {fmt(h_crit)} s, so it runs "
+        "continuously inside the ClosedLoop FMU. That is an idealisation: no motor drive "
+        "closes a loop that fast. The input stored for the next trial is the applied torque "
+        "the FMU reports (eq. 8 exactly), sent back as a quadratic input polynomial per step "
+        "(fmi2SetRealInputDerivatives, orders 1-2).")
+    doc.paragraph(f"{rep.summary['paper_trials']} trials of the paper scenarios took "
+                  f"{rep.summary['paper_step_loop_s']:.2f} s in the stepping loops.")
+    _tables(doc, rep, keys, trials)
+    if loops:
+        _loop_tables(doc, loops)
+    if rep.interpolation:
+        doc.table(["interpolation", "trials", *ERROR_NAMES, "stopped"], rep.interpolation,
+                  "What limits the achievable error: the stored torque's interpolation between "
+                  "nodes (input polynomial order sent per step), d-type")
+    for title, text, figs in sections:
+        doc.heading(title)
+        doc.paragraph(text)
+        for name, caption in figs:
+            doc.figure(name, caption)
+    doc.heading("Notes")
+    doc.bullets(_notes(rep))
+    return doc
+
+
+def _tables(doc: Document, rep: Reproduction, keys, trials):
+    rows = []
+    for key in keys:
+        res = rep.results[key]
+        if not res.metrics:
+            continue
+        first, last = res.metrics[0].max_abs_error, res.metrics[-1].max_abs_error
+        ver = rep.verified.get(key, [None] * 4)
+        rows += [[key, name, PAPER_TABLE2[key][j], first[j], last[j], ver[j]]
+                 for j, name in enumerate(ERROR_NAMES)]
+    doc.table(["scenario", "error", "paper", "trial 1", f"trial {trials}", "verified 1e-12"],
+              rows, "Table 2: max |error| of the paper (rad, rad/s) beside this run's first "
+              "and last trial, and the last feedforward re-simulated at tolerance 1e-12")
+    e0 = rep.results[keys[0]].experiment
+    doc.table(["scenario", "trials", "max position", "max velocity", "pos < thr at",
+               "vel < thr at", "target met"],
+              [[k, r.run.completed, r.summary.get("max_position"),
+                r.summary.get("max_velocity"), r.summary.get("first_position_below"),
+                r.summary.get("first_velocity_below"), bool(r.summary.get("reached"))]
+               for k, r in rep.results.items()],
+              f"Convergence (first trial below {e0.threshold:g}; target {e0.target[0]:g} rad "
+              f"and {e0.target[1]:g} rad/s)")
+    doc.table(["scenario", "trials", "stepping loop", "wall"],
+              [[k, v["trials"], v["step_loop_s"], v["wall_s"]] for k, v in rep.timings.items()],
+              "Timings (s)")
+
+
+def _loop_tables(doc: Document, loops: dict):
+    doc.table(["scenario", "loop", "q", "r", "Kp21", "Kd21", "poles design", "poles FMU model"],
+              [[k, v["loop"], ", ".join(f"{w:g}" for w in v["q"]), v["r"], fmt(v["Kp21"], 5),
+                fmt(v["Kd21"], 4), fmt_poles(v["poles_design"]),
+                fmt_poles(v["poles_fmu_model"])] for k, v in loops.items()],
+              "Single-motor stabiliser, LQR on [theta1, omega1] of the design model (weights q "
+              "on the states, r on the torque): tau_motor = Kp21 e1 + Kd21 e3; closed-loop "
+              "pendulum poles (rad/s; the held loop's as log(z)/h) on the design model and on "
+              "the FMU's mismatched one")
+    keys = list(loops)
+    n_rows = max(len(v["max_error1"]) for v in loops.values())
+
+    def at(values, i):
+        return values[i] if i < len(values) else None
+
+    doc.table(["trial"] + [f"{k} {e}" for e in ("Error 1", "Error 3") for k in keys],
+              [[i + 1, *[at(loops[k][f], i) for f in ("max_error1", "max_error3")
+                         for k in keys]] for i in range(n_rows)],
+              "Single motor, 10 % inertia mismatch: max |Error 1| (rad) and |Error 3| (rad/s) "
+              "per trial, dlqr loop sampled in the master vs continuous LQR in the ClosedLoop "
+              "FMU")
+
+
+def _notes(rep: Reproduction) -> list[str]:
+    paper = PAPER_TABLE2
+    best = max(paper, key=lambda k: paper[k][0])
+    notes = [
+        "Table 2's values are of the order of this run's first trial (feedback only), "
+        "not of a converged trial; the continuous current-cycle laws converge to the "
+        "interpolation floor within a few trials.",
+        f"The paper's text calls the exponential-gain law the best, although its Error 1 "
+        f"({fmt(paper['exp-d-type'][0])}) is the largest Error 1 of Table 2 ({best}).",
+        "Eq. 15's second line misses a 1/I factor; the FMU uses the corrected equation "
+        "derived from the Lagrangian eq. 14.",
+    ]
+    if rep.interpolation:
+        floors = {r[0]: max(r[2:6]) for r in rep.interpolation}
+        notes.append(
+            "Limit of the achievable error: between nodes the FMU sees the stored torque as "
+            "the input polynomial. Measured above (d-type, largest error of the last trial): "
+            f"hold {fmt(floors['hold'])}, linear {fmt(floors['linear'])}, quadratic "
+            f"{fmt(floors['quadratic'])}.")
+    else:
+        notes.append("Limit of the achievable error: between nodes the FMU sees the stored "
+                     "torque as the input polynomial; 'ilc reproduce --extras' measures the "
+                     "floor of each interpolation order.")
+    return notes
+
+
+def _pole_pairs(poles) -> list[list[float]]:
+    """Poles as JSON-ready ``[real, imag]`` pairs, sorted by real part."""
+    return [[float(p.real), float(p.imag)] for p in sorted(np.asarray(poles, complex),
+                                                           key=lambda p: (p.real, p.imag))]
+
+
+def single_motor_loops(results: dict) -> dict:
+    """The single-motor stabilisers of some runs: gains, poles and errors per trial.
+
+    Parameters
+    ----------
+    results : dict
+        ``{key: ExperimentResult}`` of single-motor experiments.
+
+    Returns
+    -------
+    dict
+        Per key: ``loop`` (how it is designed and where it runs), the LQR
+        weights ``q``, ``r``, the gains ``Kp21``, ``Kd21``, ``poles_design``
+        and ``poles_fmu_model`` (closed-loop pendulum poles as ``[real,
+        imag]`` in rad/s; a loop held over the step as ``log(z) / h``),
+        ``max_error1``, ``max_error3`` (per trial), and ``first_below`` (first
+        trial with max |Error 1| below the threshold).
+    """
+    out = {}
+    for key, res in results.items():
+        p = res.problem
+        gain = p.feedback
+        step = p.step if p.placement == "master" else None
+        e = [m.max_abs_error for m in res.metrics]
+        out[key] = {
+            "loop": ("dlqr, sampled in the master" if step else
+                     "continuous lqr, inside the ClosedLoop FMU"),
+            "Kp21": float(gain.K[1, 0]), "Kd21": float(gain.K[1, 2]),
+            "q": list(map(float, p.law.lqr_q)), "r": float(p.law.lqr_r),
+            "poles_design": _pole_pairs(single_motor_poles(p.design, gain, step)),
+            "poles_fmu_model": _pole_pairs(single_motor_poles(p.fmu_parameters, gain, step)),
+            "max_error1": [v[0] for v in e], "max_error3": [v[2] for v in e],
+            "first_below": res.summary.get("first_position_below")}
+    return out
