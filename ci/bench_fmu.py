@@ -32,10 +32,9 @@ from pathlib import Path
 ROOT = Path(__file__).resolve().parent
 sys.path.insert(0, str(ROOT.parent))
 
-from fmpy import extract, read_model_description  # noqa: E402
-from fmpy.fmi2 import FMU2Slave  # noqa: E402
-
-from ilc.fmus import CLOSED_LOOP, PLANT, fmi_headers_dir, fmu_path  # noqa: E402
+from ilc.fmi import FMU, fmi_headers_dir, fmu_path  # noqa: E402
+from ilc.plant import CLOSED_LOOP, CLOSED_LOOP_INPUTS, INPUT_NAMES, PLANT, STATE_NAMES  # noqa: E402
+from ilc.plant.vocabulary import START_NAMES  # noqa: E402
 
 H = 1e-3
 CASES = [(PLANT, 0.0), (CLOSED_LOOP, 0.0), (CLOSED_LOOP, 0.8)]
@@ -58,25 +57,18 @@ def inputs(name, n):
     return rows
 
 
-def fmpy_run(folder, md, name, gain_rate, n):
-    vr = {v.name: v.valueReference for v in md.modelVariables}
-    in_names = (("tau_pivot", "tau_motor") if name == PLANT else
-                ("u_ff_pivot", "u_ff_motor", "theta1_ref", "theta2_ref", "omega1_ref", "omega2_ref"))
+def fmpy_run(fmu, name, gain_rate, n):
+    vr = fmu.vr
+    in_names = INPUT_NAMES if name == PLANT else CLOSED_LOOP_INPUTS
     vin = [vr[k] for k in in_names]
-    vout = [vr[k] for k in ("theta1", "theta2", "omega1", "omega2")]
+    vout = [vr[k] for k in STATE_NAMES]
     o1, o2 = [1] * len(vin), [2] * len(vin)
     rows = inputs(name, n)
-    s = FMU2Slave(guid=md.guid, unzipDirectory=str(folder),
-                  modelIdentifier=md.coSimulation.modelIdentifier, instanceName="bench")
-    s.instantiate()
-    s.setupExperiment(startTime=0.0)
-    s.enterInitializationMode()
-    starts = [vr[k] for k in ("theta1_start", "theta2_start", "omega1_start", "omega2_start")]
-    s.setReal(starts, [0.3, 0.0, -0.5, 2.0] if name == PLANT else [0.0, 1.0, 3.0, 0.0])
+    params = dict(zip(START_NAMES, [0.3, 0.0, -0.5, 2.0] if name == PLANT
+                      else [0.0, 1.0, 3.0, 0.0]))
     if name == CLOSED_LOOP:
-        s.setReal([vr[k] for k in ("Kp1", "Kp2", "Kd1", "Kd2", "gain_rate")],
-                  [80.0, 80.0, 400.0, 400.0, gain_rate])
-    s.exitInitializationMode()
+        params.update(Kp1=80.0, Kp2=80.0, Kd1=400.0, Kd2=400.0, gain_rate=gain_rate)
+    s = fmu.slave(params, instance_name="bench")
     t0 = time.perf_counter()
     y = None
     for k in range(n):
@@ -120,11 +112,9 @@ def main(argv=None):
     args = ap.parse_args(argv)
 
     with tempfile.TemporaryDirectory() as tmp:
-        folders, mds = {}, {}
-        for name in (PLANT, CLOSED_LOOP):
-            folders[name] = Path(tmp) / name
-            extract(str(fmu_path(name)), str(folders[name]))
-            mds[name] = read_model_description(str(folders[name]))
+        fmus = {name: FMU(fmu_path(name), Path(tmp) / name) for name in (PLANT, CLOSED_LOOP)}
+        folders = {name: f.dir for name, f in fmus.items()}
+        mds = {name: f.md for name, f in fmus.items()}
         exe = build_c_loop(tmp)
 
         print(f"FMU benchmark: {args.steps} communication steps of {H * 1e3:g} ms, "
@@ -135,7 +125,7 @@ def main(argv=None):
         print("-" * len(header))
         for name, rate in CASES:
             label = name if name == PLANT else f"{name} (rate {rate:g})"
-            py = min(fmpy_run(folders[name], mds[name], name, rate, args.steps)
+            py = min(fmpy_run(fmus[name], name, rate, args.steps)
                      for _ in range(args.repeat))
             c = (min(c_run(exe, folders[name], mds[name], rate, args.steps)
                      for _ in range(args.repeat)) if exe else None)

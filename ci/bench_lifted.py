@@ -9,7 +9,7 @@ exp(0.8 t)) it computes ||P||, ||I - P L|| (previous cycle) and
 
 * structured: FFT block-Toeplitz / chunked substitution operators for a
   Lanczos bracket, then the finite-horizon bounded-real Riccati test
-  (ilc.lifted.stack_norm) -- no N x N matrix is formed;
+  (ilc.analysis.lifted.stack_norm) -- no N x N matrix is formed;
 * dense: numpy.linalg.norm(M, 2) of the formed matrices (SVD).
 
 It prints wall time and memory of each (tracemalloc peak of the numpy
@@ -30,8 +30,8 @@ import numpy as np
 
 sys.path.insert(0, str(Path(__file__).resolve().parent.parent))
 
-from ilc import lifted as lf  # noqa: E402
-from ilc.linearize import upright_model  # noqa: E402
+from ilc.analysis import lifted as lf  # noqa: E402
+from ilc.plant import TABLE1, upright_model  # noqa: E402
 
 
 def rss_mb():
@@ -67,12 +67,7 @@ def main(argv=None):
     ap.add_argument("--skip-dense", action="store_true", help="structured only")
     args = ap.parse_args(argv)
     n, h = args.n, args.h
-    params = dict(m1=3.3081, m2=0.33081, l1=0.06, l2=0.044, i1=0.03146, i2=0.00041, g=9.81)
-    try:
-        from ilc.fmus import default_parameters
-        params = {k: default_parameters()[k] for k in params}   # Table 1 from the FMU
-    except Exception as exc:   # FMU not built: the same values, said so
-        print(f"(FMU not available: {exc}; using Table 1 as printed)")
+    params = dict(TABLE1)   # Table 1, read from fmu/spec
     sysd = lf.c2d(upright_model(params, outputs="velocities"), h)
     cases = {
         "Kd=400": np.broadcast_to(400.0 * np.eye(2), (n, 2, 2)),

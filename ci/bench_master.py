@@ -25,9 +25,9 @@ ROOT = Path(__file__).resolve().parent
 sys.path.insert(0, str(ROOT.parent))
 sys.path.insert(0, str(ROOT))
 
-from ilc.experiment import build_law, make_runner, run_experiment  # noqa: E402
-from ilc.master import input_polynomials, run_ilc  # noqa: E402
-from ilc.scenarios import PAPER_SCENARIOS, paper_experiment, reference  # noqa: E402
+from ilc.experiment import (PAPER_SCENARIOS, build_law, make_runner,  # noqa: E402
+                            paper_experiment, run_experiment)
+from ilc.master import run_ilc  # noqa: E402
 
 
 def best(fn, repeat):
@@ -44,10 +44,10 @@ def bench_reproduce(repeat):
     rows = {}
     for key in PAPER_SCENARIOS:
         exp = paper_experiment(key)
-        law = build_law(exp)
-        t = exp.time_grid()
-        y_ref = reference(exp, t)
-        with make_runner(exp, feedback=law.feedback) as runner:
+        problem = exp.resolve()
+        law = build_law(problem)
+        y_ref = problem.reference
+        with make_runner(problem, feedback=law.feedback) as runner:
             runs = []
             for _ in range(repeat):
                 runs.append(run_ilc(runner, law, y_ref, exp.trials))
@@ -59,16 +59,16 @@ def bench_reproduce(repeat):
 
 def bare_fmpy_trial(runner, with_derivatives):
     """fmpy high-level API loop over the runner's FMU and its prepared inputs."""
-    fmu = runner.fmu.fmu
-    vr_in = list(runner.fmu.vr(runner.in_names))
-    vr_out = list(runner.fmu.vr(runner.out_names))
+    fmu = runner.instance.slave
+    vr_in = list(runner.instance.vr(runner.in_names))
+    vr_out = list(runner.instance.vr(runner.out_names))
     n_in = len(vr_in)
     values = runner.values.tolist()
     d1 = runner.derivs[:, :n_in].tolist()
     d2 = runner.derivs[:, n_in:].tolist()
     vr_d, order = vr_in + vr_in, [1] * n_in + [2] * n_in
     params = dict(zip(runner.param_names, runner._param_val))
-    vr_p = list(runner.fmu.vr(list(params)))
+    vr_p = list(runner.instance.vr(list(params)))
     t, h = runner._tl, runner.h
     out = np.empty((len(t), len(vr_out)))
     fmu.reset()
@@ -91,7 +91,7 @@ def bare_fmpy_trial(runner, with_derivatives):
 
 def calls_only(runner):
     """The master's three per-step calls without fmi2DoStep (pure call overhead)."""
-    f, c = runner.fmu, runner.fmu.c
+    f, c = runner.instance, runner.instance.c
     V, D, O = runner._V, runner._D, runner._O
     for j in range(1, runner.n + 1):
         f.setReal(c, runner._vr_in, runner._c_ni, V[j])
@@ -100,12 +100,11 @@ def calls_only(runner):
 
 
 def bench_per_step(repeat):
-    exp = paper_experiment("d-type")
-    law = build_law(exp)
-    t = exp.time_grid()
-    y_ref = reference(exp, t)
+    problem = paper_experiment("d-type").resolve()
+    law = build_law(problem)
+    t, y_ref = problem.t, problem.reference
     n = t.size - 1
-    with make_runner(exp, feedback=law.feedback) as runner:
+    with make_runner(problem, feedback=law.feedback) as runner:
         u = np.zeros((t.size, 2))
         rec = runner.run_trial(u, y_ref)
         u = law.update(rec)                      # a realistic (learnt) input

@@ -24,9 +24,9 @@ from scipy.integrate import solve_ivp
 
 sys.path.insert(0, str(Path(__file__).resolve().parent.parent))
 
-from ilc.linearize import derived_constants  # noqa: E402
-from ilc.master import input_polynomials, time_grid  # noqa: E402
-from ilc.scenarios import PAPER_SCENARIOS, paper_experiment, reference  # noqa: E402
+from ilc.experiment import PAPER_SCENARIOS, paper_experiment  # noqa: E402
+from ilc.fmi.interpolation import input_polynomials  # noqa: E402
+from ilc.plant.model import derived_constants  # noqa: E402
 
 
 def closed_loop_trial(t, u_ff, y_ref, x0, Kp, Kd, rate, params=None, rtol=1e-8, atol=None,
@@ -79,11 +79,10 @@ def closed_loop_trial(t, u_ff, y_ref, x0, Kp, Kd, rate, params=None, rtol=1e-8, 
 
 def run(key="d-type", trials=20, horizon=3.0, step=1e-3, rtol=1e-8, method="Radau"):
     """The paper scenario ``key`` by scipy; returns (max |error| per trial, wall time)."""
-    exp = paper_experiment(key, trials=trials, horizon=horizon, step=step)
-    params = exp.design_parameters()
-    law = exp.law
-    t = time_grid(horizon, step)
-    y_ref = reference(exp, t)
+    problem = paper_experiment(key, trials=trials, horizon=horizon, step=step).resolve()
+    params = problem.design
+    law = problem.law
+    t, y_ref = problem.t, problem.reference
     u = np.zeros((t.size, 2))
     hist = []
     t0 = time.perf_counter()

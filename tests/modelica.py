@@ -15,7 +15,8 @@ from pathlib import Path
 
 import numpy as np
 
-from ilc.fmus import CLOSED_LOOP, PLANT, REPO_ROOT
+from ilc.fmi.build import REPO_ROOT
+from ilc.plant import CLOSED_LOOP, PLANT
 
 MODELS_DIR = REPO_ROOT / "models"
 MODELICA_PACKAGE = "InertiaWheelPendulum"
@@ -50,7 +51,7 @@ def compile_model(name=PLANT, models_dir=MODELS_DIR):
     Parameters
     ----------
     name : str
-        FMU name, ``ilc.fmus.PLANT`` or ``ilc.fmus.CLOSED_LOOP``.
+        FMU name, ``ilc.plant.PLANT`` or ``ilc.plant.CLOSED_LOOP``.
     models_dir : path-like
         Folder holding the Modelica package.
 

@@ -5,8 +5,9 @@ import json
 import numpy as np
 import pytest
 
-from ilc.analysis_report import analyze, default_experiments
 from ilc.cli import main
+from ilc.plant.vocabulary import Actuation
+from ilc.reports.analysis_study import analyze, default_experiments
 
 
 @pytest.fixture(scope="module")
@@ -24,35 +25,37 @@ def test_report_files_and_sections(report):
         assert heading in text
     for png in ("frequency_condition.png", "sampled_loop.png", "error_vs_trial.png"):
         assert (out / png).stat().st_size > 1000 and png in text
+    assert (out / "report.html").is_file()
     data = json.loads((out / "analysis.json").read_text())
     assert len(data["laws"]) == len(default_experiments()) + 3   # + paper gains on the motor
+    assert data == json.loads(json.dumps(result.to_json()))
 
 
 def test_report_numbers(report):
     _, result = report
-    lin = result["linearization"]["readings"]
-    for reading in ("both", "motor"):
-        assert max(lin[reading]["err_directional"].values()) <= 1e-8
-        assert max(lin[reading]["err_linearize"].values()) <= 1e-8
-        assert np.allclose(sorted(lin[reading]["poles"]), [-6.8912, 0, 0, 6.8912], atol=1e-3)
-    laws = {e["key"]: e for e in result["laws"]}
-    d = laws["d-type"]["conditions"]
+    lin = result.linearization
+    for act in Actuation:
+        assert max(lin[act].err_directional.values()) <= 1e-8
+        assert max(lin[act].err_linearize.values()) <= 1e-8
+        assert np.allclose(sorted(lin[act].poles), [-6.8912, 0, 0, 6.8912], atol=1e-3)
+    laws = {e.key: e for e in result.laws}
+    d = laws["d-type"].conditions
     # paper gains: the wheel's rate CB22 Kd ~ 9.8e5 1/s; sampled at 1 ms rho in the hundreds
-    assert max(d["rate_eigs"]) == pytest.approx(9.848e5, rel=1e-3)
-    assert 900 < d["sampled"]["rho"] < 1000
-    assert d["sampled"]["single_channel_Kd_limit"][1] == pytest.approx(2 / (1e-3 * 2461.75),
-                                                                       rel=1e-4)
-    assert d["continuous"]["max_current"] < 1e-3 and d["continuous"]["max_previous"] > 1e5
+    assert max(d.rate_eigs) == pytest.approx(9.848e5, rel=1e-3)
+    assert 900 < d.sampled.rho < 1000
+    assert d.sampled.single_channel_Kd_limit[1] == pytest.approx(2 / (1e-3 * 2461.75),
+                                                                 rel=1e-4)
+    assert d.continuous["max_current"] < 1e-3 and d.continuous["max_previous"] > 1e5
     # motor alone: the two-output conditions keep the eigenvalue 1; the loop is unstable
-    m = laws["d-type (motor only)"]["conditions"]
-    assert m["two_outputs"]["max_current_rho"] == pytest.approx(1.0)
-    assert max(p[0] for p in m["loop_poles"]) > 6.0
+    m = laws["d-type (motor only)"].conditions
+    assert m.two_outputs["max_current_rho"] == pytest.approx(1.0)
+    assert max(p.real for p in m.loop_poles) > 6.0
     # runs: the linear one-step prediction tracks the FMU once the error is small
-    run = laws["pd-type"]["run"]
-    assert len(run["measured"]) == 2
-    assert run["prediction_error"][-1] < 0.2
-    no = laws["norm-optimal"]["run"]
-    assert all(r <= 1 + 1e-6 for r in no["measured"])
+    run = laws["pd-type"].run
+    assert len(run.measured) == 2
+    assert run.prediction_error[-1] < 0.2
+    no = laws["norm-optimal"].run
+    assert all(r <= 1 + 1e-6 for r in no.measured)
 
 
 def test_cli_with_a_config(tmp_path):
@@ -68,5 +71,5 @@ def test_cli_with_a_config(tmp_path):
 
 
 def test_cli_bad_option(tmp_path, capsys):
-    assert main(["analyze", "--scenario", "no-such", "--out", str(tmp_path), "--quiet"]) == 1
+    assert main(["analyze", "--scenario", "no-such", "--out", str(tmp_path), "--quiet"]) == 2
     assert "unknown scenario" in capsys.readouterr().err

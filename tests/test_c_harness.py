@@ -22,7 +22,8 @@ from pathlib import Path
 import pytest
 from fmpy import extract, read_model_description
 
-from ilc.fmus import CLOSED_LOOP, PLANT, build_fmus, fmi_headers_dir, fmu_path
+from ilc.fmi import build_fmus, fmi_headers_dir, fmu_path
+from ilc.plant import CLOSED_LOOP, PLANT
 
 HERE = Path(__file__).resolve().parent / "c"
 MODELS = [PLANT, CLOSED_LOOP]

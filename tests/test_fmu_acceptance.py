@@ -22,7 +22,8 @@ from fmpy.validation import validate_fmu
 sys.path.insert(0, str(Path(__file__).resolve().parent.parent / "ci" / "importers"))
 import runners  # noqa: E402
 
-from ilc.fmus import CLOSED_LOOP, PLANT, fmi_headers_dir, fmu_path  # noqa: E402
+from ilc.fmi import fmi_headers_dir, fmu_path  # noqa: E402
+from ilc.plant import CLOSED_LOOP, PLANT  # noqa: E402
 
 MODELS = [PLANT, CLOSED_LOOP]
 

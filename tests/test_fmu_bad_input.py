@@ -30,7 +30,7 @@ from fmpy.fmi2 import (FMU2Model, FMU2Slave, fmi2CallbackAllocateMemoryTYPE,
                        fmi2CallbackLoggerTYPE, fmi2Error)
 from fmpy.logging import addLoggerProxy
 
-from ilc.fmus import CLOSED_LOOP, PLANT
+from ilc.plant import CLOSED_LOOP, PLANT
 from fmu_access import extract_fmus
 
 NAN, INF = math.nan, math.inf

@@ -17,7 +17,7 @@ import math
 import numpy as np
 import pytest
 
-from ilc.fmus import CLOSED_LOOP, PLANT
+from ilc.plant import CLOSED_LOOP, PLANT
 from fmpy.fmi2 import FMU2Slave
 from fmu_access import PAPER_GAINS, STATES, extract_fmus
 

@@ -20,7 +20,7 @@ import pytest
 from fmpy.fmi2 import fmi2LastSuccessfulTime
 from scipy.integrate import solve_ivp
 
-from ilc.fmus import CLOSED_LOOP, PLANT
+from ilc.plant import CLOSED_LOOP, PLANT
 from fmu_access import PAPER_GAINS, STATES, extract_fmus
 
 THETA_TOL = 1e-8        # rad, FMU vs. Radau reference, default FMU tolerance

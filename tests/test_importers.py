@@ -17,7 +17,8 @@ import pytest
 sys.path.insert(0, str(Path(__file__).resolve().parent.parent / "ci" / "importers"))
 import runners  # noqa: E402
 
-from ilc.fmus import CLOSED_LOOP, PLANT, fmu_path  # noqa: E402
+from ilc.fmi import fmu_path
+from ilc.plant import CLOSED_LOOP, PLANT  # noqa: E402
 
 TOLERANCE = 1e-9
 IN_CI = os.environ.get("CI", "").lower() == "true"

@@ -6,22 +6,23 @@ import numpy as np
 import pytest
 from scipy.integrate import solve_ivp
 
+from ilc.analysis.sampled import check_sampled_loop
 from ilc.experiment import Experiment, load_experiment, make_runner, run_experiment
-from ilc.fmus import CLOSED_LOOP, PLANT, fmu_path
+from ilc.experiment.scenarios import paper_experiment
+from ilc.fmi import fmu_path
 from ilc.laws import D, P, PD
-from ilc.linearize import rhs, upright_model
-from ilc.master import TrialRunner, check_sampled_loop, time_grid
-from ilc.scenarios import paper_experiment, reference
+from ilc.master import TrialRunner, time_grid
+from ilc.plant import CLOSED_LOOP, PLANT
+from ilc.plant.model import rhs, upright_model
 
 
 @pytest.fixture(scope="module")
 def short_d():
-    return paper_experiment("d-type", horizon=0.5, trials=3)
+    return paper_experiment("d-type", horizon=0.5, trials=3).resolve()
 
 
 def test_reset_between_trials_repeats_exactly(short_d):
-    t = short_d.time_grid()
-    y_ref = reference(short_d, t)
+    t, y_ref = short_d.t, short_d.reference
     u = np.column_stack([0.3 * np.sin(5 * t), 0.01 * np.cos(2 * t)])
     with make_runner(short_d) as runner:
         a = runner.run_trial(u, y_ref)
@@ -34,8 +35,7 @@ def test_reset_between_trials_repeats_exactly(short_d):
 
 
 def test_saved_state_reset_matches_fmi2reset(short_d):
-    t = short_d.time_grid()
-    y_ref = reference(short_d, t)
+    t, y_ref = short_d.t, short_d.reference
     u = np.column_stack([0.2 * np.cos(4 * t), 0.0 * t])
     path = fmu_path(CLOSED_LOOP)
     kw = dict(feedback=D(400), placement="fmu", tolerance=1e-8)
@@ -48,8 +48,7 @@ def test_saved_state_reset_matches_fmi2reset(short_d):
 
 def test_closed_loop_reports_applied_torque(short_d):
     # tau = u_ff + Kd (omega_ref - omega) at every node (eq. 8 inside the FMU)
-    t = short_d.time_grid()
-    y_ref = reference(short_d, t)
+    t, y_ref = short_d.t, short_d.reference
     u = np.column_stack([np.sin(2 * t), -0.5 * t])
     with make_runner(short_d) as runner:
         rec = runner.run_trial(u, y_ref)
@@ -63,13 +62,12 @@ def test_closed_loop_applies_the_full_gain_matrix(short_d):
 
     K = np.array([[60.0, 7.0, 400.0, -30.0], [-5.0, 80.0, 20.0, 300.0]])
     fb = Gain(K, rate=0.3)
-    t = short_d.time_grid()
-    y_ref = reference(short_d, t)
+    t, y_ref = short_d.t, short_d.reference
     u = np.column_stack([np.sin(2 * t), -0.5 * t])
     with TrialRunner(fmu_path(CLOSED_LOOP), t, y_ref[0] + [0.01, -0.02, 0.05, 0.1],
                      feedback=fb, placement="fmu") as runner:
         rec = runner.run_trial(u, y_ref)
-        read = dict(zip(runner.param_names, runner.fmu.fmu.getReal(runner.fmu.vr(
+        read = dict(zip(runner.param_names, runner.instance.slave.getReal(runner.instance.vr(
             runner.param_names))))
     assert read["Kp12"] == 7.0 and read["Kd12"] == -30.0
     assert read["Kp21"] == -5.0 and read["Kd21"] == 20.0 and read["gain_rate"] == 0.3
@@ -100,7 +98,7 @@ def test_input_derivatives_reach_the_plant():
 
 
 def test_sampled_paper_gains_are_refused():
-    sys = upright_model(actuation="both")
+    sys = upright_model(actuation="fully-actuated")
     with pytest.raises(ValueError, match=r"unstable at step h=0.001.*ClosedLoop FMU"):
         check_sampled_loop(sys, D(400), 1e-3)
     assert check_sampled_loop(sys, PD(5, 0.2), 1e-3) <= 1.0 + 1e-9
@@ -117,7 +115,7 @@ def test_paper_steps_without_stabiliser_diverges_and_keeps_trials():
     assert res.run.stopped is not None
     assert "exceeds the limit" in res.run.stopped or "growing" in res.run.stopped
     assert 1 <= res.run.completed < 5
-    assert len(res.per_trial) == res.run.completed
+    assert len(res.metrics) == res.run.completed
 
 
 def test_experiment_validation_names_the_field():
@@ -161,7 +159,7 @@ def test_run_command_writes_traces_config_metrics(tmp_path):
     rows = (out / "traces.csv").read_text().splitlines()
     assert len(rows) == 1 + 3 * 1001
     rc = main(["run", "--scenario", "d-type", "--placement", "master", "--out", str(out)])
-    assert rc == 1        # refused up front, printed as a clean error
+    assert rc == 2        # refused up front (a configuration error), printed as one line
 
 
 def test_fmu_failure_stops_the_run_cleanly():

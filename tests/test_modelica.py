@@ -14,8 +14,9 @@ import pytest
 from fmpy import extract, read_model_description
 from fmpy.fmi2 import FMU2Model, fmi2Real
 
-from ilc import modelica
-from ilc.fmus import CLOSED_LOOP, PLANT, fmu_path
+import modelica
+from ilc.fmi import fmu_path
+from ilc.plant import CLOSED_LOOP, PLANT
 
 MODELS = (PLANT, CLOSED_LOOP)
 RELATIVE_TOLERANCE = 1e-12

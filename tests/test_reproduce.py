@@ -4,8 +4,8 @@ import json
 
 import pytest
 
-from ilc.reproduce import reproduce
-from ilc.scenarios import PAPER_SCENARIOS, PAPER_TABLE2
+from ilc.experiment import PAPER_SCENARIOS, PAPER_TABLE2
+from ilc.reports.reproduce import reproduce
 
 
 @pytest.fixture(scope="module")
@@ -25,9 +25,9 @@ def test_scenario_converges_below_1e6(reproduction, key):
     assert s["max_position"] <= 1e-6 and s["max_velocity"] <= 1e-6
     assert s["first_position_below"] <= 3 and s["first_velocity_below"] <= 3
     # the learned input, re-simulated at tolerance 1e-12, is just as accurate
-    assert max(results["_summary"]["verified_max_abs"][key]) <= 1e-6
+    assert max(results.summary["verified_max_abs"][key]) <= 1e-6
     # the first trial (feedback only) has Table 2's order of magnitude
-    first = res.per_trial[0]["max_abs"]
+    first = res.metrics[0].max_abs_error
     assert 1e-4 < max(first) < 5e-2
 
 

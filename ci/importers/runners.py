@@ -54,33 +54,18 @@ def _model_variables(fmu):
 
 def run_fmpy(fmu, step, n_steps, outputs, values):
     """Reference: fmpy's FMU2Slave driven by hand, fixed step from t = 0."""
-    from fmpy import extract
-    from fmpy.fmi2 import FMU2Slave
+    from ilc.fmi import FMU
 
-    md, variables = _model_variables(fmu)
-    unzipdir = extract(str(fmu))
-    slave = FMU2Slave(guid=md.guid, unzipDirectory=unzipdir,
-                      modelIdentifier=md.coSimulation.modelIdentifier, instanceName="fmpy")
-    try:
-        slave.instantiate()
-        slave.setupExperiment(startTime=0.0)
-        if values:
-            slave.setReal([variables[k].valueReference for k in values], list(values.values()))
-        slave.enterInitializationMode()
-        slave.exitInitializationMode()
-        out_vrs = [variables[k].valueReference for k in outputs]
+    with FMU(fmu) as extracted:
+        slave = extracted.slave(values, instance_name="fmpy")
+        out_vrs = [extracted.vr[k] for k in outputs]
         rows = []
         for i in range(n_steps):
             slave.doStep(currentCommunicationPoint=i * step, communicationStepSize=step)
             rows.append([(i + 1) * step, *slave.getReal(out_vrs)])
         slave.terminate()
         slave.freeInstance()
-    finally:
-        shutil.rmtree(unzipdir, ignore_errors=True)
     return np.array(rows)
-
-
-# --------------------------------------------------------------------- libcosimpy
 
 
 def run_libcosimpy(fmu, step, n_steps, outputs, values):

@@ -105,7 +105,8 @@ class FMU:
         self.path = str(path)
         self.info = info or read_model(self.path)
         self.md = self.info.model_description
-        self.name = self.md.modelName
+        iface = self.md.coSimulation or self.md.modelExchange
+        self.name = iface.modelIdentifier if iface is not None else self.md.modelName
         if Path(self.path).is_dir():
             self.dir, self._owned = self.path, False
         else:
@@ -129,7 +130,9 @@ class FMU:
         s.instantiate()
         return s
 
-    def _initialise(self, inst, params, tolerance, start_time):
+    def setup(self, inst, params=None, tolerance=None, start_time=0.0):
+        """Set up and initialise an instance (again, e.g. after ``reset``): parameters in
+        initialisation mode."""
         inst.setupExperiment(tolerance=tolerance, startTime=start_time)
         inst.enterInitializationMode()
         if params:
@@ -139,7 +142,7 @@ class FMU:
     def slave(self, params=None, tolerance=None, start_time=0.0, instance_name=None):
         """An instantiated, initialised co-simulation instance (fmpy ``FMU2Slave``)."""
         s = self._slave(instance_name)
-        self._initialise(s, params, tolerance, start_time)
+        self.setup(s, params, tolerance, start_time)
         return s
 
     def model(self, params=None, instance_name=None):
@@ -152,7 +155,7 @@ class FMU:
                       modelIdentifier=self.md.modelExchange.modelIdentifier,
                       instanceName=instance_name or self.name + "_me")
         m.instantiate()
-        self._initialise(m, params, None, 0.0)
+        self.setup(m, params, None, 0.0)
         m.enterContinuousTimeMode()
         return m
 
