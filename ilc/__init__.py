@@ -22,12 +22,36 @@ analysis report) and :mod:`ilc.cli`.
 """
 
 from .errors import BuildError, ConfigurationError, FMUError, ILCError, SolverError
-from .experiment import (Experiment, ExperimentResult, LawConfig, Problem, TrialMetrics,
-                         load_experiment, run_experiment, scenario)
+from .experiment import (
+                         Experiment,
+                         ExperimentResult,
+                         LawConfig,
+                         Problem,
+                         TrialMetrics,
+                         load_experiment,
+                         run_experiment,
+                         scenario,
+)
 from .experiment.scenarios import SCENARIOS
-from .laws import (LAWS, PD, Combined, CurrentCycle, D, Gain, LearningLaw, LiftedParts,
-                   NormOptimal, P, PaperSteps, PreviousCycle, QFilter, Repeat, TrialRecord,
-                   law_class, register_law)
+from .laws import (
+                         LAWS,
+                         PD,
+                         Combined,
+                         CurrentCycle,
+                         D,
+                         Gain,
+                         LearningLaw,
+                         LiftedParts,
+                         NormOptimal,
+                         P,
+                         PaperSteps,
+                         PreviousCycle,
+                         QFilter,
+                         Repeat,
+                         TrialRecord,
+                         law_class,
+                         register_law,
+)
 from .master import TrialRunner, run_ilc
 from .plant import Actuation, upright_model
 

@@ -110,7 +110,7 @@ def learned_signal(K, actuation=Actuation.FULL):
     channels = Actuation.parse(actuation).channels
     rows = K[list(channels)]
     scale = []
-    for j, r in zip(channels, rows):
+    for j, r in zip(channels, rows, strict=True):
         s = r[2 + j] if r[2 + j] else (r[j] if r[j] else np.max(np.abs(r)))
         if s == 0:
             raise ConfigurationError(f"gain row {j} (torque {INPUT_NAMES[j]}) is zero")
@@ -147,7 +147,7 @@ def continuous_conditions(CB, gain, rate=0.0, horizon=0.0, n_grid=301):
     t = np.linspace(0.0, float(horizon), int(n_grid)) if horizon > 0 else np.zeros(1)
     lam = np.exp(float(rate) * t)
     G0 = np.atleast_2d(np.asarray(gain, dtype=float))
-    rows = [arimoto(CB, l * G0) for l in lam]
+    rows = [arimoto(CB, w * G0) for w in lam]
     out = {"t": t, "weight": lam, "CB_gain": np.atleast_2d(CB) @ G0}
     for key in rows[0]:
         vals = np.array([r[key] for r in rows])

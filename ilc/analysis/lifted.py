@@ -20,13 +20,12 @@ Lanczos iteration.  :func:`lifted_matrix` gives the dense matrix for small
 sizes and for checking.
 """
 
+import control
 import numpy as np
 import scipy.linalg as sla
-from scipy.linalg.lapack import dgetrs as _getrs
 from scipy.fft import irfft, next_fast_len, rfft
+from scipy.linalg.lapack import dgetrs as _getrs
 from scipy.sparse.linalg import LinearOperator, aslinearoperator, eigsh
-
-import control
 
 from ..errors import ConfigurationError
 from ..fmi.interpolation import input_stencil
@@ -304,11 +303,11 @@ class FeedbackInverse(_MatmatOperator):
         self.n, self.p, self.m, self.b, self.nc = n, p, m, b, nc
         nx = A.shape[0]
         # chunk matrices: O (b p x nx), R (nx x b m), Pb (b p x b m), Ab = A^b
-        O = np.empty((b, p, nx))
+        Obs = np.empty((b, p, nx))
         R = np.empty((nx, b, m))
         X = np.eye(nx)
         for k in range(b):
-            O[k] = Cs @ X
+            Obs[k] = Cs @ X
             X = A @ X
         self._Ab = X
         Y = B.copy()
@@ -319,7 +318,7 @@ class FeedbackInverse(_MatmatOperator):
         mk[0] = Ds
         if b > 1:
             mk[1:] = _shifted_markov(A, B, Cs, b)
-        self._O = O.reshape(b * p, nx)
+        self._O = Obs.reshape(b * p, nx)
         self._R = R.reshape(nx, b * m)
         Pb = _toeplitz_dense(mk)
         self._L = gains.reshape(nc, b, m, p)
@@ -546,10 +545,10 @@ def polynomial_hold(A, B, h):
 def _retime(m, tau):
     """Coefficients on a sub-step starting at ``tau`` from those of the step."""
     T = np.eye(3 * m)
-    I = np.eye(m)
-    T[:m, m:2 * m] = tau * I
-    T[:m, 2 * m:] = 0.5 * tau**2 * I
-    T[m:2 * m, 2 * m:] = tau * I
+    eye = np.eye(m)
+    T[:m, m:2 * m] = tau * eye
+    T[:m, 2 * m:] = 0.5 * tau**2 * eye
+    T[m:2 * m, 2 * m:] = tau * eye
     return T
 
 
@@ -600,7 +599,8 @@ class TrialModel:
         A = np.asarray(sys.A, dtype=float)
         B = np.asarray(sys.B, dtype=float)
         if A.shape != (4, 4):
-            raise ConfigurationError(f"the trial model needs the 4-state pendulum model, got A {A.shape}")
+            raise ConfigurationError(f"the trial model needs the 4-state pendulum model, "
+                                     f"got A {A.shape}")
         m = B.shape[1]
         act = (Actuation.FULL if m == 2 else Actuation.MOTOR) if actuation is None \
             else Actuation.parse(actuation)
@@ -633,7 +633,7 @@ class TrialModel:
         elif placement == "master":
             Phi, Gam = polynomial_hold(A, B, h)
             lam = np.exp(rate * self.t[:-1])
-            steps = [(Phi - l * Gam[:, :m] @ K, Gam) for l in
+            steps = [(Phi - w * Gam[:, :m] @ K, Gam) for w in
                      (lam[:1] if self.time_invariant else lam)]
         elif self.time_invariant:
             steps = [polynomial_hold(A - B @ K, B, h)]
@@ -664,7 +664,7 @@ class TrialModel:
             P, G = polynomial_hold(A[None] - lam[:, None, None] * (B @ K)[None], B, dt)
             Phi = P @ Phi
             Gam = P @ Gam + G @ _retime(m, j * dt)
-        return list(zip(Phi, Gam))
+        return list(zip(Phi, Gam, strict=True))
 
     # U: (n+1)*m x r  ->  W: n*(k m) x r
     def _stack(self, U):
@@ -696,7 +696,8 @@ class TrialModel:
         """Outputs ``y(t_1..t_N)`` (shape (N, 4)) for feedforward ``u_ff`` (N+1, m), x0 = 0."""
         u = np.asarray(u_ff, dtype=float)
         if u.shape != (self.n + 1, self.m):
-            raise ConfigurationError(f"u_ff must have shape ({self.n + 1}, {self.m}), got {u.shape}")
+            raise ConfigurationError(f"u_ff must have shape ({self.n + 1}, {self.m}), "
+                                     f"got {u.shape}")
         return self.G.matvec(u.ravel()).reshape(self.n, 4)
 
     def dense(self):
@@ -905,7 +906,7 @@ def lanczos_norm(op, steps=30, seed=0):
     Q = [q]
     alpha, beta = [], []
     theta = 0.0
-    for k in range(min(steps, size)):
+    for _ in range(min(steps, size)):
         w = op.rmatvec(op.matvec(Q[-1]))
         a = float(Q[-1] @ w)
         alpha.append(a)

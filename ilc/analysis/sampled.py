@@ -189,7 +189,7 @@ def sampled_loop_radius(sys, gain, h: float, horizon: float = 0.0, actuation=Non
     weights = gain_weights(rate, horizon)
     rhos = [_rho(Ad - w * Bd @ K) for w in weights]
     poles = np.linalg.eigvals(A - weights[-1] * B @ K)
-    return {"rho": max(rhos), "rho_by_weight": dict(zip(weights, rhos)),
+    return {"rho": max(rhos), "rho_by_weight": dict(zip(weights, rhos, strict=True)),
             "continuous_poles": poles,
             "rho_continuous": float(np.max(np.abs(np.exp(poles * h))))}
 

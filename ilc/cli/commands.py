@@ -90,7 +90,8 @@ def cmd_run(args) -> int:
         if not args.quiet:
             m = np.max(np.abs(rec.error), axis=0)
             print(f"[{exp.name}] trial {rec.trial}/{exp.trials}  "
-                  + "  ".join(f"{n} {v:.3e}" for n, v in zip(ERROR_NAMES, m)), flush=True)
+                  + "  ".join(f"{n} {v:.3e}" for n, v in zip(ERROR_NAMES, m, strict=True)),
+                  flush=True)
 
     res = run_experiment(problem, progress=progress)
     save_traces(out / f"traces.{args.format}", res.records, args.format)

@@ -59,12 +59,12 @@ from __future__ import annotations
 import copy
 import dataclasses
 import json
-import tomllib
 from dataclasses import dataclass, field
 from pathlib import Path
-from typing import TYPE_CHECKING, Any
+from typing import Any
 
 import numpy as np
+import tomllib
 
 from ..errors import ConfigurationError
 from ..fmi.interpolation import ORDERS
@@ -73,10 +73,7 @@ from ..laws.operators import QFilter, gain_matrix
 from ..master.runner import PLACEMENTS, TOLERANCE_RANGE, time_grid
 from ..plant.vocabulary import N_STATES, PARAMETER_NAMES, Actuation
 from ..validate import choice, number
-from .problem import resolve
-
-if TYPE_CHECKING:
-    from .problem import Problem
+from .problem import Problem, resolve
 
 __all__ = ["LawConfig", "ReferenceConfig", "DisturbanceConfig", "Experiment",
            "load_experiment", "CONFIGURATIONS", "FEEDBACK_KINDS", "REFERENCE_KINDS",
@@ -198,7 +195,7 @@ class LawConfig:
             if cls.needs_feedback and not any(np.any(G) for G in gains):
                 raise ConfigurationError(f"{p}Kp, {p}Kd: the current-cycle feedback gains are "
                                          f"all zero")
-            for n, G in zip(("Kp", "Kd"), gains):
+            for n, G in zip(("Kp", "Kd"), gains, strict=True):
                 actuation.check_gain(p + n, G)
         elif self.feedback == "lqr" and actuation is not Actuation.MOTOR:
             raise ConfigurationError("law.feedback: 'lqr' is the single-motor stabiliser; "

@@ -10,7 +10,7 @@ from __future__ import annotations
 
 import copy
 from dataclasses import dataclass
-from typing import TYPE_CHECKING
+from typing import Any
 
 import numpy as np
 
@@ -26,9 +26,6 @@ from ..plant.model import upright_model
 from ..plant.vocabulary import CLOSED_LOOP, PARAMETER_NAMES, PLANT, Actuation
 from .design import feedback_gain
 from .signals import Disturbance, reference
-
-if TYPE_CHECKING:
-    from .config import Experiment, LawConfig
 
 __all__ = ["Problem", "resolve"]
 
@@ -46,7 +43,7 @@ class Problem:
     Attributes
     ----------
     experiment : Experiment
-        What it was resolved from (for reports and ``config.json``).
+        What it was resolved from (a copy; for reports and ``config.json``).
     actuation : Actuation
     t : ndarray, shape (N+1,)
         Node grid ``t_i = i h``.
@@ -67,7 +64,7 @@ class Problem:
         The designed current-cycle feedback.
     """
 
-    experiment: Experiment
+    experiment: Any            # the Experiment (its module imports this one)
     actuation: Actuation
     t: np.ndarray
     design: dict
@@ -84,7 +81,8 @@ class Problem:
         return self.experiment.name
 
     @property
-    def law(self) -> LawConfig:
+    def law(self):
+        """The law configuration (``experiment.law``)."""
         return self.experiment.law
 
     @property
@@ -161,7 +159,7 @@ class Problem:
         return resolve(self.experiment.replace(**changes))
 
 
-def resolve(exp: Experiment) -> Problem:
+def resolve(exp) -> Problem:
     """Resolve an experiment into a :class:`Problem` (reads the FMU's model description once)."""
     act = exp.actuation
     t = time_grid(exp.horizon, exp.step)

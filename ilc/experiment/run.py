@@ -3,18 +3,15 @@
 from __future__ import annotations
 
 from dataclasses import dataclass
-from typing import TYPE_CHECKING
 
 import numpy as np
 
 from ..laws.base import LearningLaw, law_class
 from ..master.loop import RunResult, run_ilc
 from ..master.runner import TrialRunner
+from .config import Experiment
 from .metrics import TrialMetrics, summary, trial_metrics
 from .problem import Problem
-
-if TYPE_CHECKING:
-    from .config import Experiment
 
 __all__ = ["ExperimentResult", "build_law", "make_runner", "run_experiment",
            "verify_feedforward"]

@@ -78,7 +78,8 @@ SINGLE_MOTOR = {
 def paper_experiment(key: str, **changes) -> Experiment:
     """The paper scenario ``key`` (see :data:`PAPER_SCENARIOS`) as an :class:`Experiment`."""
     if key not in PAPER_SCENARIOS:
-        raise ConfigurationError(f"unknown paper scenario {key!r}; known: {', '.join(PAPER_SCENARIOS)}")
+        raise ConfigurationError(f"unknown paper scenario {key!r}; known: "
+                                 f"{', '.join(PAPER_SCENARIOS)}")
     _, gains = PAPER_SCENARIOS[key]
     exp = Experiment(name=key, configuration="fully-actuated",
                      law=LawConfig(type="current", feedback="pd", **gains),
@@ -91,7 +92,7 @@ def single_motor_experiment(key: str = "single-motor", **changes) -> Experiment:
     """A single-motor configuration (see :data:`SINGLE_MOTOR`) as an :class:`Experiment`."""
     if key not in SINGLE_MOTOR:
         raise ConfigurationError(f"unknown single-motor configuration {key!r}; known: "
-                         f"{', '.join(SINGLE_MOTOR)}")
+                                 f"{', '.join(SINGLE_MOTOR)}")
     law = LawConfig(type="current", feedback="lqr", Kp=0.0, Kd=0.0,
                     lqr_q=[1e4, 1.0], lqr_r=1e-2)
     exp = Experiment(name=key, configuration="single-motor", law=law, trials=10,

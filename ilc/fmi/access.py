@@ -12,6 +12,7 @@ and the model-exchange right-hand side (:meth:`FMU.model_exchange`,
 
 from __future__ import annotations
 
+import contextlib
 import ctypes
 import shutil
 import tempfile
@@ -228,10 +229,9 @@ class CoSimulation:
         if self.closed:
             return
         self.closed = True
-        try:
+        # an instance in the error state cannot terminate; free it anyway
+        with contextlib.suppress(Exception):
             self.slave.terminate()
-        except Exception:  # an instance in the error state cannot terminate; free it anyway
-            pass
         self.slave.freeInstance()
         self.fmu.close()
 

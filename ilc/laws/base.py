@@ -16,18 +16,35 @@ sampled in the master; ``record.u_fb`` is what it applied.
 from __future__ import annotations
 
 from dataclasses import dataclass
-from typing import TYPE_CHECKING, Any, ClassVar
+from typing import Any, ClassVar, Protocol
 
 import numpy as np
 
+from ..analysis.lifted import TrialModel
 from ..errors import ConfigurationError
 from .operators import Gain, QFilter
+from .record import TrialRecord
 
-if TYPE_CHECKING:   # the problem is built above this layer
-    from ..experiment.problem import Problem
-    from .record import TrialRecord
+__all__ = ["ProblemView", "LiftedParts", "LearningLaw", "LAWS", "register_law", "law_class",
+           "law_types"]
 
-__all__ = ["LiftedParts", "LearningLaw", "LAWS", "register_law", "law_class", "law_types"]
+
+class ProblemView(Protocol):
+    """What a law reads of a resolved problem (:class:`ilc.experiment.Problem` is one).
+
+    The problem is built above this layer; laws only see this much of it.
+    """
+
+    @property
+    def law(self) -> Any:
+        """The law configuration: ``.options`` (dict) and ``.q_filter()``."""
+
+    @property
+    def feedback(self) -> Gain | None:
+        """The designed current-cycle feedback."""
+
+    def trial_model(self) -> TrialModel:
+        """The linear trial model of the problem."""
 
 
 @dataclass(frozen=True)
@@ -94,7 +111,7 @@ class LearningLaw:
         """Check the law's options (``channels``: the actuated torques); raise naming the key."""
 
     @classmethod
-    def from_problem(cls, problem: Problem) -> LearningLaw:
+    def from_problem(cls, problem: ProblemView) -> LearningLaw:
         """The law of a resolved problem (its options, feedback and Q-filter)."""
         raise NotImplementedError
 

@@ -50,7 +50,7 @@ def _check_gain(name: str, value, allow_none=False) -> Gain | None:
 def _validate_learning(options: dict[str, Any], channels, keys=("learn_Kp", "learn_Kd")):
     """The learning-gain options: shapes, pivot rows of a single motor, not all zero."""
     gains = [gain_matrix(f"law.{k}", options[k]) for k in keys]
-    for k, G in zip(keys, gains):
+    for k, G in zip(keys, gains, strict=True):
         for j in range(G.shape[0]):
             if j not in channels and np.any(G[j]):
                 raise ConfigurationError(f"law.{k}: the single-motor pendulum has no pivot "

@@ -156,7 +156,10 @@ class QFilter:
         return sosfiltfilt(self.sos(float(t[1] - t[0])), u, axis=0)
 
     def response(self, h: float, omega) -> np.ndarray:
-        """Frequency response (real, >= 0) of the forward-backward filter, ``omega`` in rad/sample."""
+        """Frequency response (real, >= 0) of the forward-backward filter.
+
+        ``omega`` in rad/sample.
+        """
         from scipy.signal import sosfreqz
 
         _, H = sosfreqz(self.sos(h), worN=np.asarray(omega, dtype=float))

@@ -26,6 +26,7 @@ Two FMU kinds, chosen by where the current-cycle feedback runs:
 
 from __future__ import annotations
 
+import contextlib
 import ctypes
 import time
 
@@ -36,10 +37,21 @@ from ..fmi.access import FMU, ModelInfo
 from ..fmi.interpolation import ORDERS, input_polynomials
 from ..laws.operators import Gain
 from ..laws.record import TrialRecord
-from ..plant.vocabulary import (CLOSED_LOOP_GAINS, CLOSED_LOOP_INPUTS, CLOSED_LOOP_TORQUES,
-                                CROSS_GAINS, GAIN_RATE_NAME, INPUT_NAMES, N_INPUTS, N_STATES,
-                                PARAMETER_NAMES, START_NAMES, STATE_NAMES, TOLERANCE_NAME,
-                                Actuation)
+from ..plant.vocabulary import (
+    CLOSED_LOOP_GAINS,
+    CLOSED_LOOP_INPUTS,
+    CLOSED_LOOP_TORQUES,
+    CROSS_GAINS,
+    GAIN_RATE_NAME,
+    INPUT_NAMES,
+    N_INPUTS,
+    N_STATES,
+    PARAMETER_NAMES,
+    START_NAMES,
+    STATE_NAMES,
+    TOLERANCE_NAME,
+    Actuation,
+)
 
 __all__ = ["TrialRunner", "TrialError", "time_grid", "closed_loop_parameters", "PLACEMENTS",
            "TOLERANCE_RANGE"]
@@ -63,7 +75,8 @@ def time_grid(horizon, step):
         raise ConfigurationError(f"step must be positive, got {step}")
     n = int(round(horizon / step))
     if n < 2 or abs(n * step - horizon) > 1e-9 * horizon:
-        raise ConfigurationError(f"horizon {horizon} must be an integer multiple (>= 2) of step {step}")
+        raise ConfigurationError(f"horizon {horizon} must be an integer multiple (>= 2) of "
+                                 f"step {step}")
     return np.arange(n + 1) * step
 
 
@@ -209,7 +222,7 @@ class TrialRunner:
             in_names = list(INPUT_NAMES)
         self.in_names, self.out_names = in_names, out_names
         params = dict(self.parameters)
-        params.update(zip(START_NAMES, self.x0))
+        params.update(zip(START_NAMES, self.x0, strict=True))
         if self.in_fmu:
             params.update(closed_loop_parameters(self.feedback, f.fmu.info.value_references))
         self.param_names = list(params)
@@ -296,10 +309,7 @@ class TrialRunner:
         trial = self.trials_run + 1 if trial is None else trial
 
         n_in = self._n_in
-        if self.in_fmu:
-            signal = np.hstack([u_ff + d, y_ref])
-        else:
-            signal = u_ff + d
+        signal = np.hstack([u_ff + d, y_ref]) if self.in_fmu else u_ff + d
         self.values[:] = signal
         du, d2u = input_polynomials(signal, self.h, max(self.interpolation, 0) or 0)
         self.derivs[:, :n_in] = du
@@ -331,11 +341,11 @@ class TrialRunner:
         setReal, setDer, getReal, doStep = f.setReal, f.setDer, f.getReal, f.doStep
         vri, vrd, vro, order = self._vr_in, self._vr_der, self._vr_out, self._order
         ni, nd, no = self._c_ni, self._c_nd, self._c_no
-        V, D, O, tl = self._V, self._D, self._O, self._c_t
+        V, D, Out, tl = self._V, self._D, self._O, self._c_t
         s = setReal(c, vri, ni, V[0])
         if self._n_der:
             s |= setDer(c, vrd, nd, order, D[0])
-        s |= getReal(c, vro, no, O[0])
+        s |= getReal(c, vro, no, Out[0])
         self._status(s, "setting the inputs at t=0")
         if self._n_der:
             for i in range(self.n):
@@ -344,7 +354,7 @@ class TrialRunner:
                     self._status(s, "fmi2DoStep", i)
                 j = i + 1
                 s = setReal(c, vri, ni, V[j]) | setDer(c, vrd, nd, order, D[j]) \
-                    | getReal(c, vro, no, O[j])
+                    | getReal(c, vro, no, Out[j])
                 if s > 1:
                     self._status(s, "exchanging inputs/outputs", j)
         else:
@@ -353,7 +363,7 @@ class TrialRunner:
                 if s:
                     self._status(s, "fmi2DoStep", i)
                 j = i + 1
-                s = setReal(c, vri, ni, V[j]) | getReal(c, vro, no, O[j])
+                s = setReal(c, vri, ni, V[j]) | getReal(c, vro, no, Out[j])
                 if s > 1:
                     self._status(s, "exchanging inputs/outputs", j)
 
@@ -364,7 +374,7 @@ class TrialRunner:
         vri, vrd, vro, order = self._vr_in, self._vr_der, self._vr_out, self._order
         ni, nd, no = self._c_ni, self._c_nd, self._c_no
         has_der = bool(self._n_der)
-        V, D, O, tl = self._V, self._D, self._O, self._c_t
+        V, D, Out, tl = self._V, self._D, self._O, self._c_t
         K = self.feedback.K
         w = self.feedback.weight(self.t).tolist()
         ref = y_ref.tolist()
@@ -372,10 +382,10 @@ class TrialRunner:
         # only the non-zero gain entries, as (row, column, value)
         terms0 = [(j, float(K[0, j])) for j in range(4) if K[0, j]]
         terms1 = [(j, float(K[1, j])) for j in range(4) if K[1, j]]
-        s = getReal(c, vro, no, O[0])
+        s = getReal(c, vro, no, Out[0])
         self._status(s, "reading the outputs at t=0")
         for i in range(self.n + 1):
-            y, r, v = O[i], ref[i], V[i]
+            y, r, v = Out[i], ref[i], V[i]
             u0 = 0.0
             for j, k in terms0:
                 u0 += k * (r[j] - y[j])
@@ -392,7 +402,7 @@ class TrialRunner:
             if has_der:
                 s |= setDer(c, vrd, nd, order, D[i])
             s |= doStep(c, tl[i], h, one)
-            s |= getReal(c, vro, no, O[i + 1])
+            s |= getReal(c, vro, no, Out[i + 1])
             if s > 1:
                 self._status(s, "fmi2DoStep", i)
         return self.values.copy()
@@ -400,10 +410,8 @@ class TrialRunner:
     def close(self):
         """Free the FMU instance and its extracted files."""
         if self._state is not None:
-            try:
+            with contextlib.suppress(Exception):   # the instance is freed next anyway
                 self.instance.slave.freeFMUstate(self._state)
-            except Exception:
-                pass
             self._state = None
         self.instance.close()
 

@@ -13,10 +13,10 @@ and the torque/error position of each of its feedback gains.
 from __future__ import annotations
 
 import enum
-import tomllib
 from pathlib import Path
 
 import numpy as np
+import tomllib
 
 from ..errors import ConfigurationError
 
@@ -137,7 +137,7 @@ class Actuation(enum.Enum):
         return tuple(range(N_STATES)) if self is Actuation.FULL else (0, 2)
 
     def check_gain(self, name: str, K) -> np.ndarray:
-        """``K`` (rows = torques) unchanged; an error if a row of an unactuated torque is non-zero."""
+        """``K`` (rows = torques) unchanged; an error if an unactuated torque's row is non-zero."""
         K = np.asarray(K, dtype=float)
         for j in range(N_INPUTS):
             if j not in self.channels and np.any(K[j]):

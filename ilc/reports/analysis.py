@@ -221,7 +221,8 @@ def _sampled(doc: Document, laws: list[LawEntry], figures: dict[str, str]) -> No
                    "Kd limit per velocity loop, 2/(h CB_jj)"], rows)
         _too_fast(doc, sampled)
     if "sampled" in figures:
-        doc.figure(figures["sampled"], "sampled loop")
+        doc.figure(figures["sampled"], "Spectral radius of the trial loop sampled at h against "
+                   "the scale of its gain")
 
 
 def _too_fast(doc: Document, sampled: list[LawEntry]) -> None:
@@ -279,7 +280,8 @@ def _frequency(doc: Document, laws: list[LawEntry], figures: dict[str, str]) -> 
             for e in laws for fc in e.conditions.frequency]
     doc.table(["law", "reading", "gain at", "sup", "P stable", "condition"], rows)
     if "frequency" in figures:
-        doc.figure(figures["frequency"], "frequency condition")
+        doc.figure(figures["frequency"], "Frequency-domain condition of the per-trial map "
+                   "(below 1: monotone, for a stable trial loop)")
 
 
 def _implemented(doc: Document, entries: list[LawEntry]) -> None:
@@ -352,7 +354,8 @@ def _predictions(doc: Document, entries: list[LawEntry], figures: dict[str, str]
     if stopped:
         doc.bullets(stopped)
     if "runs" in figures:
-        doc.figure(figures["runs"], "error against trial")
+        doc.figure(figures["runs"], "Error norm per trial (measured, one-step prediction, "
+                   "bound) and its ratio between trials")
 
 
 def _prediction_rows(e: LawEntry) -> list[list[str]]:
@@ -361,7 +364,7 @@ def _prediction_rows(e: LawEntry) -> list[list[str]]:
     zm = r.z_measured or [None] * n
     zp = r.z_predicted or [None] * n
     rows = []
-    for k, (m, p, f) in enumerate(zip(r.measured, r.predicted, r.flags)):
+    for k, (m, p, f) in enumerate(zip(r.measured, r.predicted, r.flags, strict=True)):
         rows.append([e.key, f"{k + 1} -> {k + 2}", fmt(r.norms[k], 4),
                      fmt(r.model_norms[k], 4) if k < len(r.model_norms) else "-",
                      fmt(m, 4), fmt(p, 4), fmt(r.prediction_error[k], 4), fmt(zm[k], 4),
