@@ -72,4 +72,5 @@ def test_cli_with_a_config(tmp_path):
 
 def test_cli_bad_option(tmp_path, capsys):
     assert main(["analyze", "--scenario", "no-such", "--out", str(tmp_path), "--quiet"]) == 2
-    assert "unknown scenario" in capsys.readouterr().err
+    err = capsys.readouterr().err   # the parser's one-line error names option and value
+    assert "--scenario" in err and "no-such" in err

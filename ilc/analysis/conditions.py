@@ -343,14 +343,12 @@ def iteration_operator(model, law, channels=(0, 1, 2, 3)):
     space : {"error", "input"}
     """
     lp = law.lifted_parts()
-    fb = lp.stored_feedback
-    if fb is not None and (model.feedback is None or not (
-            np.array_equal(model.feedback.K, fb.K) and model.feedback.rate == fb.rate)):
+    if law.feedback != model.feedback:
         raise ConfigurationError("the trial model does not apply the law's current-cycle "
                                  "feedback")
     parts = []
-    if fb is not None:
-        parts.append(_gain_op(model, fb, 0))
+    if lp.stored_feedback is not None:
+        parts.append(_gain_op(model, lp.stored_feedback, 0))
     if lp.learning is not None:
         parts.append(_gain_op(model, lp.learning, lp.shift))
     if lp.operator is not None:

@@ -108,9 +108,13 @@ class LoopStability:
     fastest_pole: float
 
 
-def loop_stability(A, B, K, rate: float, h: float, horizon: float = 0.0) -> LoopStability:
-    """Evaluate the criterion of the module docstring for the actuated gain ``K`` at ``h``."""
-    Ad, Bd = zoh(A, B, h)
+def loop_stability(A, B, K, rate: float, h: float, horizon: float = 0.0,
+                   discrete=None) -> LoopStability:
+    """Evaluate the criterion of the module docstring for the actuated gain ``K`` at ``h``.
+
+    ``discrete``: ``zoh(A, B, h)`` when already computed (scans over gains at one step).
+    """
+    Ad, Bd = zoh(A, B, h) if discrete is None else discrete
     margin = growth_margin(h, horizon)
     worst = None
     for w in gain_weights(rate, horizon):
@@ -211,7 +215,9 @@ def digital_gain_limit(sys, gain, h: float, horizon: float = 0.0, actuation=None
     A, B, K, rate = _actuated_gain(sys, gain, actuation)
     if scales is None:
         scales = np.logspace(-6, 3, 361)
-    checks = [loop_stability(A, B, s * K, rate, float(h), horizon) for s in scales]
+    h = float(h)
+    discrete = zoh(A, B, h)
+    checks = [loop_stability(A, B, s * K, rate, h, horizon, discrete) for s in scales]
     ok = np.array([c.stable for c in checks])
     best = 0.0
     if ok.any():
@@ -221,7 +227,7 @@ def digital_gain_limit(sys, gain, h: float, horizon: float = 0.0, actuation=None
             lo, hi = best, float(scales[i + 1])
             for _ in range(60):
                 mid = np.sqrt(lo * hi)
-                if loop_stability(A, B, mid * K, rate, float(h), horizon).stable:
+                if loop_stability(A, B, mid * K, rate, h, horizon, discrete).stable:
                     lo = mid
                 else:
                     hi = mid

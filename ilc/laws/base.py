@@ -54,8 +54,9 @@ class LiftedParts:
     Attributes
     ----------
     stored_feedback : Gain or None
-        Current-cycle operator whose applied torque is stored into the next
-        feedforward (``u_{k+1} = u_k + L e_k(t)``).
+        The part of the current-cycle torque stored into the next feedforward,
+        ``u_{k+1} = u_k + L e_k(t)`` (the law's whole ``feedback`` for
+        current-cycle ILC).
     learning : Gain or None
         Previous-cycle operator ``L`` of ``u_{k+1} = u_k + L e_k(t + s h)``.
     shift : int

@@ -1,0 +1,5 @@
+"""Reports: the one renderer, run figures, the paper reproduction and the analysis report."""
+
+from .render import Document, fmt
+
+__all__ = ["Document", "fmt"]

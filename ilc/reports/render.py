@@ -1,0 +1,190 @@
+"""The one report renderer: a document of blocks written as Markdown and HTML.
+
+Every report (``ilc reproduce``, ``ilc analyze``, later ones) builds a
+:class:`Document` of headings, paragraphs, tables, code blocks, figures and
+bullet lists, and :meth:`Document.write` renders it twice: ``report.md``
+(figures linked) and ``report.html`` (figures embedded).  :func:`fmt` is
+the one number formatter; numbers in prose are formatted by it from
+measured values, never typed in.
+"""
+
+from __future__ import annotations
+
+import base64
+import html
+import math
+import re
+from dataclasses import dataclass, field
+from pathlib import Path
+
+import numpy as np
+
+__all__ = ["fmt", "fmt_poles", "Document", "pyplot"]
+
+
+def fmt(v, digits: int = 3) -> str:
+    """A number for a report: ``digits`` significant digits (``g`` format).
+
+    None prints as ``-``, strings unchanged, booleans as yes/no, non-finite
+    values as ``inf``/``nan``.
+    """
+    if v is None:
+        return "-"
+    if isinstance(v, str):
+        return v
+    if isinstance(v, (bool, np.bool_)):
+        return "yes" if v else "no"
+    if isinstance(v, (int, np.integer)):
+        return str(int(v))
+    v = float(v)
+    if not math.isfinite(v):
+        return str(v)
+    return f"{v:.{digits}g}"
+
+
+def fmt_poles(poles, digits: int = 4) -> str:
+    """Poles ``[[re, im], ...]`` or complex numbers, a conjugate pair written once as ``±``."""
+    pairs = [[float(np.real(p)), float(np.imag(p))] if not isinstance(p, (list, tuple))
+             else [float(p[0]), float(p[1])] for p in poles]
+    out = []
+    for re, im in pairs:
+        if im < 0 and [re, -im] in pairs:
+            continue
+        out.append(fmt(re, digits) if im == 0 else f"{fmt(re, digits)} ± {fmt(abs(im), digits)}j")
+    return ", ".join(out)
+
+
+def _inline_html(text: str) -> str:
+    """The inline Markdown the reports use (``code``, **bold**) as HTML, the rest escaped."""
+    out = html.escape(text)
+    out = re.sub(r"`([^`]+)`", r"<code>\1</code>", out)
+    return re.sub(r"\*\*([^*]+)\*\*", r"<b>\1</b>", out)
+
+
+def pyplot():
+    """matplotlib's pyplot on the non-interactive Agg backend."""
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    return plt
+
+
+@dataclass
+class _Block:
+    kind: str
+    text: str = ""
+    level: int = 2
+    header: list = field(default_factory=list)
+    rows: list = field(default_factory=list)
+    items: list = field(default_factory=list)
+
+
+class Document:
+    """A report: blocks appended in order, rendered to Markdown and HTML.
+
+    Parameters
+    ----------
+    title : str
+    """
+
+    def __init__(self, title: str):
+        self.title = title
+        self.blocks: list[_Block] = []
+
+    def heading(self, text: str, level: int = 2) -> Document:
+        self.blocks.append(_Block("heading", text, level))
+        return self
+
+    def paragraph(self, text: str) -> Document:
+        """One paragraph (inline Markdown: ``code``, **bold**)."""
+        self.blocks.append(_Block("paragraph", text))
+        return self
+
+    def table(self, header, rows, caption: str | None = None) -> Document:
+        """A table; cells are formatted with :func:`fmt` unless already strings."""
+        self.blocks.append(_Block("table", caption or "", header=list(header),
+                                  rows=[[fmt(c) for c in r] for r in rows]))
+        return self
+
+    def code(self, text: str) -> Document:
+        self.blocks.append(_Block("code", text))
+        return self
+
+    def figure(self, name: str, caption: str) -> Document:
+        """A PNG in the output folder, by file name."""
+        self.blocks.append(_Block("figure", caption, items=[name]))
+        return self
+
+    def bullets(self, items) -> Document:
+        self.blocks.append(_Block("bullets", items=list(items)))
+        return self
+
+    # ----------------------------------------------------------- rendering
+    def markdown(self) -> str:
+        out = [f"# {self.title}", ""]
+        for b in self.blocks:
+            if b.kind == "heading":
+                out += ["#" * b.level + " " + b.text, ""]
+            elif b.kind == "paragraph":
+                out += [b.text, ""]
+            elif b.kind == "table":
+                if b.text:
+                    out += [f"**{b.text}**", ""]
+                out.append("| " + " | ".join(h.replace("|", "\\|") for h in b.header) + " |")
+                out.append("|" + "---|" * len(b.header))
+                out += ["| " + " | ".join(c.replace("|", "\\|") for c in r) + " |"
+                        for r in b.rows]
+                out.append("")
+            elif b.kind == "code":
+                out += ["```", b.text, "```", ""]
+            elif b.kind == "figure":
+                out += [f"![{b.text}]({b.items[0]})", "", f"*{b.text}*", ""]
+            elif b.kind == "bullets":
+                out += [f"- {i}" for i in b.items] + [""]
+        return "\n".join(out)
+
+    def html(self, folder: Path) -> str:
+        esc = html.escape
+        body = [f"<h1>{esc(self.title)}</h1>"]
+        for b in self.blocks:
+            if b.kind == "heading":
+                body.append(f"<h{b.level}>{esc(b.text)}</h{b.level}>")
+            elif b.kind == "paragraph":
+                body.append(f"<p>{_inline_html(b.text)}</p>")
+            elif b.kind == "table":
+                if b.text:
+                    body.append(f"<p><b>{esc(b.text)}</b></p>")
+                body.append("<table><thead><tr>" + "".join(f"<th>{esc(h)}</th>"
+                                                            for h in b.header)
+                            + "</tr></thead><tbody>")
+                body += ["<tr>" + "".join(f"<td>{esc(c)}</td>" for c in r) + "</tr>"
+                         for r in b.rows]
+                body.append("</tbody></table>")
+            elif b.kind == "code":
+                body.append(f"<pre>{esc(b.text)}</pre>")
+            elif b.kind == "figure":
+                data = base64.b64encode((folder / b.items[0]).read_bytes()).decode()
+                body.append(f'<figure><img alt="{esc(b.text)}" '
+                            f'src="data:image/png;base64,{data}"/>'
+                            f"<figcaption>{esc(b.text)}</figcaption></figure>")
+            elif b.kind == "bullets":
+                body += ["<ul>"] + [f"<li>{_inline_html(i)}</li>" for i in b.items] + ["</ul>"]
+        style = ("body{font-family:sans-serif;max-width:60em;margin:2em auto;line-height:1.4}"
+                 "table{border-collapse:collapse;margin:1em 0}td,th{border:1px solid #bbb;"
+                 "padding:.2em .6em;text-align:right}img{max-width:100%}"
+                 "figcaption{font-style:italic;font-size:90%}pre{background:#f4f4f4;"
+                 "padding:.5em}")
+        return ("<!DOCTYPE html><html><head><meta charset='utf-8'>"
+                f"<title>{esc(self.title)}</title><style>{style}</style></head>"
+                "<body>" + "\n".join(body) + "</body></html>")
+
+    def write(self, folder, stem: str = "report") -> tuple[Path, Path]:
+        """Write ``<stem>.md`` and ``<stem>.html`` into ``folder``; return both paths."""
+        folder = Path(folder)
+        folder.mkdir(parents=True, exist_ok=True)
+        md, ht = folder / f"{stem}.md", folder / f"{stem}.html"
+        md.write_text(self.markdown())
+        ht.write_text(self.html(folder))
+        return md, ht
