@@ -898,7 +898,11 @@ class _StackOperator(_MatmatOperator):
 
 
 def lanczos_norm(op, steps=30, seed=0):
-    """Lower bound on ``||op||`` from ``steps`` Lanczos steps on ``op^T op``."""
+    """Lower bound on ``||op||`` from ``steps`` Lanczos steps on ``op^T op``.
+
+    An operator whose products overflow (an unstable lifted loop over a long
+    trial) has no finite bound: the result is ``inf``.
+    """
     op = aslinearoperator(op)
     size = op.shape[1]
     q = np.random.default_rng(seed).standard_normal(size)
@@ -907,7 +911,10 @@ def lanczos_norm(op, steps=30, seed=0):
     alpha, beta = [], []
     theta = 0.0
     for _ in range(min(steps, size)):
-        w = op.rmatvec(op.matvec(Q[-1]))
+        with np.errstate(all="ignore"):
+            w = op.rmatvec(op.matvec(Q[-1]))
+        if not np.all(np.isfinite(w)):
+            return float("inf")
         a = float(Q[-1] @ w)
         alpha.append(a)
         Qm = np.array(Q)
