@@ -33,8 +33,8 @@ ROOT = Path(__file__).resolve().parent
 sys.path.insert(0, str(ROOT.parent))
 
 from ilc.fmi import FMU, fmi_headers_dir, fmu_path  # noqa: E402
-from ilc.plant import CLOSED_LOOP, CLOSED_LOOP_INPUTS, INPUT_NAMES, PLANT, STATE_NAMES  # noqa: E402
-from ilc.plant.vocabulary import START_NAMES  # noqa: E402
+from ilc.plant import CLOSED_LOOP, INPUT_NAMES, PLANT, STATE_NAMES  # noqa: E402
+from ilc.plant.vocabulary import CLOSED_LOOP_INPUTS, START_NAMES  # noqa: E402
 
 H = 1e-3
 CASES = [(PLANT, 0.0), (CLOSED_LOOP, 0.0), (CLOSED_LOOP, 0.8)]
@@ -65,7 +65,7 @@ def fmpy_run(fmu, name, gain_rate, n):
     o1, o2 = [1] * len(vin), [2] * len(vin)
     rows = inputs(name, n)
     params = dict(zip(START_NAMES, [0.3, 0.0, -0.5, 2.0] if name == PLANT
-                      else [0.0, 1.0, 3.0, 0.0]))
+                      else [0.0, 1.0, 3.0, 0.0], strict=True))
     if name == CLOSED_LOOP:
         params.update(Kp1=80.0, Kp2=80.0, Kd1=400.0, Kd2=400.0, gain_rate=gain_rate)
     s = fmu.slave(params, instance_name="bench")
@@ -79,7 +79,8 @@ def fmpy_run(fmu, name, gain_rate, n):
         s.doStep(k * H, H)
         y = s.getReal(vout)
     elapsed = time.perf_counter() - t0
-    steps = s.getInteger([vr["integrator_steps"]])[0] if "integrator_steps" in vr else None
+    counter = fmu.steps_counter()
+    steps = s.getInteger([counter])[0] if counter is not None else None
     s.freeInstance()
     return 1e6 * elapsed / n, None if steps is None else steps / n, y[0]
 
@@ -91,7 +92,8 @@ def build_c_loop(out_dir):
     exe = Path(out_dir) / "bench_loop"
     subprocess.run([cc, "-std=c99", "-D_POSIX_C_SOURCE=200809L", "-O2", "-Wall",
                     f"-I{fmi_headers_dir()}", f"-I{ROOT.parent / 'tests' / 'c'}",
-                    str(ROOT / "bench" / "bench_loop.c"), "-ldl", "-lm", "-o", str(exe)], check=True)
+                    str(ROOT / "bench" / "bench_loop.c"), "-ldl", "-lm", "-o", str(exe)],
+                   check=True)
     return exe
 
 
@@ -99,15 +101,18 @@ def c_run(exe, folder, md, gain_rate, n):
     args = [f"{v.name}={v.valueReference}" for v in md.modelVariables if v.type == "Real"]
     args += [f"int:{v.name}={v.valueReference}" for v in md.modelVariables if v.type == "Integer"]
     lib = Path(folder) / "binaries" / "linux64" / f"{md.coSimulation.modelIdentifier}.so"
-    r = subprocess.run([str(exe), str(lib), md.guid, (Path(folder) / "resources").as_uri(), str(n),
+    resources = (Path(folder) / "resources").as_uri()
+    r = subprocess.run([str(exe), str(lib), md.guid, resources, str(n),
                         repr(gain_rate), *args], capture_output=True, text=True, check=True)
     fields = dict(kv.split("=") for kv in r.stdout.split())
-    return float(fields["us_per_step"]), float(fields["internal_steps_per_step"]), float(fields["theta1_end"])
+    return (float(fields["us_per_step"]), float(fields["internal_steps_per_step"]),
+            float(fields["theta1_end"]))
 
 
 def main(argv=None):
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    ap.add_argument("--steps", type=int, default=3000, help="communication steps per run (default 3000 = 3 s)")
+    ap.add_argument("--steps", type=int, default=3000,
+                    help="communication steps per run (default 3000 = 3 s)")
     ap.add_argument("--repeat", type=int, default=3, help="repetitions; the best is reported")
     args = ap.parse_args(argv)
 

@@ -84,11 +84,11 @@ def main(argv=None):
         P = lf.BlockToeplitz.from_system(sysd, n)
         Lop = lf.BlockDiagonal(gains)
         items = [
-            ("||P||", lambda: lf.stack_norm(lf.StateSpaceStack.shift(sysd, n), P), "P"),
-            ("||I - P L||", lambda: lf.stack_norm(
+            ("||P||", lambda P=P: lf.stack_norm(lf.StateSpaceStack.shift(sysd, n), P), "P"),
+            ("||I - P L||", lambda g=g, ng=ng, P=P, Lop=Lop: lf.stack_norm(
                 lf.StateSpaceStack.previous_cycle(sysd, g, ng),
                 lf.identity(2 * n) - P @ Lop), "prev"),
-            ("||(I + P L)^-1||", lambda: lf.stack_norm(
+            ("||(I + P L)^-1||", lambda g=g, ng=ng, gains=gains: lf.stack_norm(
                 lf.StateSpaceStack.current_cycle(sysd, g, ng),
                 lf.FeedbackInverse(sysd, gains)), "cur"),
         ]
@@ -98,7 +98,7 @@ def main(argv=None):
             s_val, s_t, s_mb = measure(fn)
             d_val = d_t = d_mb = float("nan")
             if not args.skip_dense:
-                def dense():
+                def dense(kind=kind, gains=gains):
                     Pd = lf.lifted_matrix(sysd, n)
                     if kind == "P":
                         return np.linalg.norm(Pd, 2)

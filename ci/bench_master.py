@@ -25,8 +25,7 @@ ROOT = Path(__file__).resolve().parent
 sys.path.insert(0, str(ROOT.parent))
 sys.path.insert(0, str(ROOT))
 
-from ilc.experiment import (PAPER_SCENARIOS, build_law, make_runner,  # noqa: E402
-                            paper_experiment, run_experiment)
+from ilc.experiment import PAPER_SCENARIOS, build_law, make_runner, paper_experiment, run_experiment  # noqa: E402
 from ilc.master import run_ilc  # noqa: E402
 
 
@@ -67,7 +66,7 @@ def bare_fmpy_trial(runner, with_derivatives):
     d1 = runner.derivs[:, :n_in].tolist()
     d2 = runner.derivs[:, n_in:].tolist()
     vr_d, order = vr_in + vr_in, [1] * n_in + [2] * n_in
-    params = dict(zip(runner.param_names, runner._param_val))
+    params = dict(zip(runner.param_names, runner._param_val, strict=True))
     vr_p = list(runner.instance.vr(list(params)))
     t, h = runner._tl, runner.h
     out = np.empty((len(t), len(vr_out)))
@@ -92,11 +91,11 @@ def bare_fmpy_trial(runner, with_derivatives):
 def calls_only(runner):
     """The master's three per-step calls without fmi2DoStep (pure call overhead)."""
     f, c = runner.instance, runner.instance.c
-    V, D, O = runner._V, runner._D, runner._O
+    values, derivs, outputs = runner._V, runner._D, runner._O
     for j in range(1, runner.n + 1):
-        f.setReal(c, runner._vr_in, runner._c_ni, V[j])
-        f.setDer(c, runner._vr_der, runner._c_nd, runner._order, D[j])
-        f.getReal(c, runner._vr_out, runner._c_no, O[j])
+        f.setReal(c, runner._vr_in, runner._c_ni, values[j])
+        f.setDer(c, runner._vr_der, runner._c_nd, runner._order, derivs[j])
+        f.getReal(c, runner._vr_out, runner._c_no, outputs[j])
 
 
 def bench_per_step(repeat):
@@ -125,7 +124,7 @@ def bench_scipy(repeat, trials):
     rows = {}
     for key in ("d-type",):
         exp = paper_experiment(key, trials=trials)
-        fmu_time, res = best(lambda: run_experiment(exp), repeat)
+        fmu_time, res = best(lambda exp=exp: run_experiment(exp), repeat)
         fmu_err = float(np.max(res.summary["final_max_abs"]))
         peers = []
         for method, rtol in (("Radau", 1e-8), ("Radau", 1e-9), ("BDF", 1e-9)):
@@ -165,8 +164,8 @@ def main(argv=None):
 
     trials = 5 if a.quick else 20
     print(f"== 3. against the scipy solve_ivp peer (d-type, {trials} trials)")
-    for key, (fmu_time, fmu_err, peers) in bench_scipy(repeat if not a.quick else 1,
-                                                        trials).items():
+    for fmu_time, fmu_err, peers in bench_scipy(repeat if not a.quick else 1,
+                                                 trials).values():
         print(f"  FMU master: {fmu_time:.3f} s, last max|e| {fmu_err:.2e}")
         for method, rtol, wall, err in peers:
             print(f"  scipy {method:5s} rtol {rtol:g}: {wall:.3f} s, last max|e| {err:.2e}"

@@ -73,7 +73,8 @@ def closed_loop_trial(t, u_ff, y_ref, x0, Kp, Kd, rate, params=None, rtol=1e-8, 
     if not sol.success:
         raise RuntimeError(sol.message)
     y = sol.y.T
-    tau = np.array([torques(tt, x, sig[min(i, n)]) for i, (tt, x) in enumerate(zip(t, y))])
+    tau = np.array([torques(tt, x, sig[min(i, n)])
+                    for i, (tt, x) in enumerate(zip(t, y, strict=True))])
     return y, tau, sol.nfev
 
 

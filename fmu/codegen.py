@@ -63,7 +63,8 @@ def load(spec_path, table1_path):
         # share the plant's parameters (start values, tolerance) instead of repeating them
         base = tomllib.loads((Path(spec_path).parent / spec["parameters_from"]).read_text())
         own = {v["name"] for v in spec["variables"]}  # the spec's own definitions win
-        shared = [v for v in base["variables"] if v["causality"] == "parameter" and v["name"] not in own]
+        shared = [v for v in base["variables"]
+                  if v["causality"] == "parameter" and v["name"] not in own]
         spec["variables"] = shared + spec["variables"]
         spec.setdefault("table1", base.get("table1", []))
     reals = []
@@ -79,7 +80,8 @@ def load(spec_path, table1_path):
         if caus == "parameter":
             reals.append(Var(v["name"], caus, "fixed", "exact", float(v["start"]), **common))
         elif caus == "input":
-            reals.append(Var(v["name"], caus, "continuous", None, float(v.get("start", 0.0)), **common))
+            reals.append(Var(v["name"], caus, "continuous", None, float(v.get("start", 0.0)),
+                             **common))
         elif caus == "output" and "state" in v:
             state = Var(v["name"], caus, "continuous", "calculated", kind="state",
                         start_parameter=v["state"], **common)
@@ -122,9 +124,11 @@ def model_description(spec, reals, ints):
     sources = "".join(f'      <File name="{f}"/>\n' for f in SOURCE_FILES)
     caps = ('canGetAndSetFMUstate="true" canSerializeFMUstate="true" '
             'providesDirectionalDerivative="true" canNotUseMemoryManagementFunctions="true"')
-    out.append(f'  <ModelExchange modelIdentifier="{ident}" completedIntegratorStepNotNeeded="true" '
+    out.append(f'  <ModelExchange modelIdentifier="{ident}" '
+               'completedIntegratorStepNotNeeded="true" '
                f'{caps}>\n    <SourceFiles>\n{sources}    </SourceFiles>\n  </ModelExchange>')
-    out.append(f'  <CoSimulation modelIdentifier="{ident}" canHandleVariableCommunicationStepSize="true" '
+    out.append(f'  <CoSimulation modelIdentifier="{ident}" '
+               'canHandleVariableCommunicationStepSize="true" '
                f'canInterpolateInputs="true" maxOutputDerivativeOrder="0" {caps}>\n'
                f'    <SourceFiles>\n{sources}    </SourceFiles>\n  </CoSimulation>')
     used = sorted({v.unit for v in reals if v.unit})
@@ -134,12 +138,14 @@ def model_description(spec, reals, ints):
         out.append(f'    <Unit name="{u}"><BaseUnit {exps}/></Unit>')
     out.append("  </UnitDefinitions>")
     out.append("  <LogCategories>\n"
-               '    <Category name="logStatusError" description="Errors: bad arguments, calls in the wrong state, integration failures"/>\n'
+               '    <Category name="logStatusError" description="Errors: bad arguments, '
+               'calls in the wrong state, integration failures"/>\n'
                '    <Category name="logStatusWarning" description="Warnings"/>\n'
                '    <Category name="logAll" description="Every FMI call (when logging is on)"/>\n'
                "  </LogCategories>")
     tolerance = next(v.start for v in reals if v.name == "rel_tolerance")
-    out.append(f'  <DefaultExperiment startTime="0" stopTime="3" tolerance="{tolerance!r}" stepSize="0.001"/>')
+    out.append(f'  <DefaultExperiment startTime="0" stopTime="3" tolerance="{tolerance!r}" '
+               'stepSize="0.001"/>')
     out.append("  <ModelVariables>")
     for v in reals + ints:
         attrs = (f'name={quoteattr(v.name)} valueReference="{v.vr}" causality="{v.causality}" '
@@ -148,7 +154,8 @@ def model_description(spec, reals, ints):
             attrs += f' initial="{v.initial}"'
         attrs += f" description={quoteattr(v.description)}"
         if v in ints:
-            out.append(f"    <!-- index {v.index} -->\n    <ScalarVariable {attrs}><Integer/></ScalarVariable>")
+            out.append(f"    <!-- index {v.index} -->\n"
+                       f"    <ScalarVariable {attrs}><Integer/></ScalarVariable>")
             continue
         real = ""
         if v.start is not None:
@@ -161,7 +168,8 @@ def model_description(spec, reals, ints):
             real += f' max="{fmt(v.max)}"'
         if v.kind == "derivative":
             real += f' derivative="{v.extra["state"].index}"'
-        out.append(f"    <!-- index {v.index} -->\n    <ScalarVariable {attrs}><Real{real}/></ScalarVariable>")
+        out.append(f"    <!-- index {v.index} -->\n"
+                   f"    <ScalarVariable {attrs}><Real{real}/></ScalarVariable>")
     out.append("  </ModelVariables>")
 
     def deps(names):
@@ -176,7 +184,8 @@ def model_description(spec, reals, ints):
     out.append("    </Outputs>\n    <Derivatives>")
     for v in reals:
         if v.kind == "derivative":
-            out.append(f'      <Unknown index="{v.index}" dependencies="{deps(v.extra["depends"])}"/>')
+            dep = deps(v.extra["depends"])
+            out.append(f'      <Unknown index="{v.index}" dependencies="{dep}"/>')
     out.append("    </Derivatives>\n    <InitialUnknowns>")
     for v in reals:
         if v.causality == "output" or v.kind == "derivative":

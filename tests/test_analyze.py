@@ -7,7 +7,10 @@ import pytest
 
 from ilc.cli import main
 from ilc.plant.vocabulary import Actuation
-from ilc.reports.analysis_study import analyze, default_experiments
+from ilc.reports.analysis import analyze
+from ilc.reports.analysis_study import default_experiments
+
+pytestmark = pytest.mark.fmu
 
 
 @pytest.fixture(scope="module")
@@ -17,6 +20,7 @@ def report(tmp_path_factory):
     return out, result
 
 
+@pytest.mark.slow
 def test_report_files_and_sections(report):
     out, result = report
     text = (out / "report.md").read_text()
@@ -31,6 +35,7 @@ def test_report_files_and_sections(report):
     assert data == json.loads(json.dumps(result.to_json()))
 
 
+@pytest.mark.slow
 def test_report_numbers(report):
     _, result = report
     lin = result.linearization

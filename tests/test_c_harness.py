@@ -25,11 +25,14 @@ from fmpy import extract, read_model_description
 from ilc.fmi import build_fmus, fmi_headers_dir, fmu_path
 from ilc.plant import CLOSED_LOOP, PLANT
 
+pytestmark = pytest.mark.fmu
+
 HERE = Path(__file__).resolve().parent / "c"
 MODELS = [PLANT, CLOSED_LOOP]
 SAN_FLAGS = ["-fsanitize=address,undefined", "-fno-sanitize-recover=all", "-fno-omit-frame-pointer"]
 SAN_ENV = {
-    "ASAN_OPTIONS": "detect_leaks=1:halt_on_error=1:abort_on_error=0:detect_stack_use_after_return=1",
+    "ASAN_OPTIONS": ("detect_leaks=1:halt_on_error=1:abort_on_error=0:"
+                     "detect_stack_use_after_return=1"),
     "UBSAN_OPTIONS": "halt_on_error=1:print_stacktrace=1",
 }
 

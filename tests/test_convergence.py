@@ -1,14 +1,13 @@
 """Convergence conditions against hand-computed values on small systems."""
 
+import control
 import numpy as np
 import pytest
-
-import control
 
 from ilc.analysis import conditions as cv
 from ilc.analysis import lifted as lf
 from ilc.analysis import sampled
-from ilc.laws import D, PD, CurrentCycle, PreviousCycle, QFilter, TrialRecord
+from ilc.laws import PD, CurrentCycle, D, PreviousCycle, QFilter, TrialRecord
 from ilc.plant.model import input_to_acceleration, upright_model
 
 TABLE1 = dict(m1=3.3081, m2=0.33081, l1=0.06, l2=0.044, i1=0.03146, i2=0.00041, g=9.81)
@@ -73,22 +72,22 @@ def test_paper_gains_need_the_continuous_loop():
 
 
 def test_lifted_conditions_scalar_by_hand():
-    a, b, c, l, n = 0.9, 0.5, 1.0, 1.2, 40
-    r = cv.lifted_conditions(([[a]], [[b]], [[c]]), [[l]], n)
-    assert r["rho_previous"] == pytest.approx(abs(1 - c * b * l))
-    assert r["rho_current"] == pytest.approx(1 / (1 + c * b * l))
-    d = cv.lifted_conditions(([[a]], [[b]], [[c]]), [[l]], n, structured=False)
+    a, b, c, gain, n = 0.9, 0.5, 1.0, 1.2, 40
+    r = cv.lifted_conditions(([[a]], [[b]], [[c]]), [[gain]], n)
+    assert r["rho_previous"] == pytest.approx(abs(1 - c * b * gain))
+    assert r["rho_current"] == pytest.approx(1 / (1 + c * b * gain))
+    d = cv.lifted_conditions(([[a]], [[b]], [[c]]), [[gain]], n, structured=False)
     for key in ("norm_P", "norm_previous", "norm_current"):
         assert r[key] == pytest.approx(d[key], rel=1e-7)
 
 
 def test_frequency_condition_scalar_by_hand():
-    a, cb, l = 0.5, 1.0, 0.4
-    sup, w, sig, stable = cv.frequency_condition(([[a]], [[1.0]], [[cb]]), [[l]],
+    a, cb, gain = 0.5, 1.0, 0.4
+    sup, w, sig, stable = cv.frequency_condition(([[a]], [[1.0]], [[cb]]), [[gain]],
                                                  omega=np.array([1e-9, np.pi]))
     assert stable
-    assert sig[0] == pytest.approx(abs((1 - a - cb * l) / (1 - a)), rel=1e-6)
-    assert sig[1] == pytest.approx(abs((1 + a - cb * l) / (1 + a)), rel=1e-9)   # z = -1
+    assert sig[0] == pytest.approx(abs((1 - a - cb * gain) / (1 - a)), rel=1e-6)
+    assert sig[1] == pytest.approx(abs((1 + a - cb * gain) / (1 + a)), rel=1e-9)   # z = -1
     q = QFilter(10.0).response(0.01, np.array([1e-6, np.pi * 0.999]))
     assert q[0] == pytest.approx(1.0, abs=1e-9) and q[1] < 1e-6
 

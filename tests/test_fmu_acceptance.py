@@ -25,6 +25,8 @@ import runners  # noqa: E402
 from ilc.fmi import fmi_headers_dir, fmu_path  # noqa: E402
 from ilc.plant import CLOSED_LOOP, PLANT  # noqa: E402
 
+pytestmark = [pytest.mark.fmu, pytest.mark.importers]
+
 MODELS = [PLANT, CLOSED_LOOP]
 
 
@@ -99,7 +101,9 @@ def test_sources_compile_without_warnings_as_strict_c99(model, tmp_path):
     md = read_model_description(str(tmp_path))
     sources = tmp_path / "sources"
     for opt in ("-O0", "-O2"):
-        for f in [f for b in md.buildConfigurations for fs in b.sourceFileSets for f in fs.sourceFiles]:
+        files = [f for b in md.buildConfigurations for fs in b.sourceFileSets
+                 for f in fs.sourceFiles]
+        for f in files:
             res = subprocess.run([cc, opt, "-std=c99", "-Wall", "-Wextra", "-Wpedantic", "-Werror",
                                   "-c", str(sources / f), "-I", str(sources),
                                   "-I", str(fmi_headers_dir()), "-o", str(tmp_path / "x.o")],

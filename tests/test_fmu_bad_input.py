@@ -25,13 +25,20 @@ from ctypes import POINTER, byref, c_double, c_int, c_size_t, c_uint, c_void_p
 import pytest
 from fmpy import calloc, free
 from fmpy.fmi1 import FMICallException, printLogMessage
-from fmpy.fmi2 import (FMU2Model, FMU2Slave, fmi2CallbackAllocateMemoryTYPE,
-                       fmi2CallbackFreeMemoryTYPE, fmi2CallbackFunctions,
-                       fmi2CallbackLoggerTYPE, fmi2Error)
+from fmpy.fmi2 import (
+    FMU2Model,
+    FMU2Slave,
+    fmi2CallbackAllocateMemoryTYPE,
+    fmi2CallbackFreeMemoryTYPE,
+    fmi2CallbackFunctions,
+    fmi2CallbackLoggerTYPE,
+    fmi2Error,
+)
 from fmpy.logging import addLoggerProxy
 
 from ilc.plant import CLOSED_LOOP, PLANT
-from fmu_access import extract_fmus
+
+pytestmark = pytest.mark.fmu
 
 NAN, INF = math.nan, math.inf
 
@@ -70,11 +77,10 @@ def log():
     addLoggerProxy(byref(restore))
 
 
-
-
 @pytest.fixture(scope="module")
-def fmus(tmp_path_factory):
-    return extract_fmus(tmp_path_factory)
+def fmus(extracted_fmus):
+    """Both FMUs, extracted once per session (tests/conftest.py)."""
+    return extracted_fmus
 
 
 # ----------------------------------------------------------------------------- raw calls
@@ -86,7 +92,8 @@ SIGNATURES = {
     "fmi2SetTime": [c_void_p, c_double],
     "fmi2EnterEventMode": [c_void_p],
     "fmi2DoStep": [c_void_p, c_double, c_double, c_int],
-    "fmi2SetRealInputDerivatives": [c_void_p, POINTER(c_uint), c_size_t, POINTER(c_int), POINTER(c_double)],
+    "fmi2SetRealInputDerivatives": [c_void_p, POINTER(c_uint), c_size_t, POINTER(c_int),
+                                    POINTER(c_double)],
     "fmi2SetFMUstate": [c_void_p, c_void_p],
     "fmi2GetEventIndicators": [c_void_p, POINTER(c_double), c_size_t],
     "fmi2Reset": [c_void_p],
@@ -245,7 +252,8 @@ CASES = [
      lambda i, f: raw(i, "fmi2GetDerivatives", dbl(0, 0, 0, 0), 4),
      r"fmi2GetDerivatives"),
     ("get-states-on-cs", CL, "cs", "ready",
-     lambda i, f: raw(i, "fmi2GetContinuousStates", dbl(0, 0, 0, 0), 4), r"fmi2GetContinuousStates"),
+     lambda i, f: raw(i, "fmi2GetContinuousStates", dbl(0, 0, 0, 0), 4),
+     r"fmi2GetContinuousStates"),
     ("set-states-on-cs", P, "cs", "ready",
      lambda i, f: raw(i, "fmi2SetContinuousStates", dbl(0, 0, 0, 0), 4), r"state|model exchange"),
     ("set-time-on-cs", P, "cs", "ready", lambda i, f: raw(i, "fmi2SetTime", 1.0), r"fmi2SetTime"),
@@ -278,17 +286,21 @@ CASES = [
     ("set-real-unknown-vr-after-good", CL, "cs", "ready",
      lambda i, f: i.setReal([f.vr["theta1_ref"], 4242], [0.1, 1.0]), r"4242"),
     ("get-integer-unknown-vr", P, "cs", "ready", lambda i, f: i.getInteger([77]), r"77"),
-    ("get-boolean-unknown-vr", P, "cs", "ready", lambda i, f: i.getBoolean([0]), r"value reference"),
-    ("set-string-unknown-vr", P, "cs", "ready", lambda i, f: i.setString([3], ["x"]), r"value reference"),
+    ("get-boolean-unknown-vr", P, "cs", "ready",
+     lambda i, f: i.getBoolean([0]), r"value reference"),
+    ("set-string-unknown-vr", P, "cs", "ready",
+     lambda i, f: i.setString([3], ["x"]), r"value reference"),
     ("directional-unknown-unknown", P, "me", "ready",
      lambda i, f: i.getDirectionalDerivative([9999], [f.vr["theta1"]], [1.0]), r"9999"),
     ("directional-known-is-parameter", CL, "me", "ready",
      lambda i, f: i.getDirectionalDerivative([f.vr["der_omega1"]], [f.vr["m1"]], [1.0]),
-     r"%s|not a state" % "m1"),
+     r"m1|not a state"),
     ("directional-seed-nan", P, "me", "ready",
-     lambda i, f: i.getDirectionalDerivative([f.vr["der_omega1"]], [f.vr["theta1"]], [NAN]), r"seed"),
+     lambda i, f: i.getDirectionalDerivative([f.vr["der_omega1"]], [f.vr["theta1"]], [NAN]),
+     r"seed"),
     # --- FMU states
-    ("set-null-fmu-state", P, "cs", "ready", lambda i, f: raw(i, "fmi2SetFMUstate", None), r"FMUstate"),
+    ("set-null-fmu-state", P, "cs", "ready",
+     lambda i, f: raw(i, "fmi2SetFMUstate", None), r"FMUstate"),
     ("deserialize-garbage", P, "cs", "ready",
      deserialize(lambda i, f: b"\x01" * len(state_blob(i, f))), r"not from this FMU|corrupt"),
     ("deserialize-truncated", CL, "cs", "ready",
@@ -375,7 +387,8 @@ def test_bad_call_is_rejected(fmus, log, case):
         log.records.clear()
 
 
-@pytest.mark.parametrize("cid, kw, pattern", INSTANTIATE_CASES, ids=[c[0] for c in INSTANTIATE_CASES])
+@pytest.mark.parametrize("cid, kw, pattern", INSTANTIATE_CASES,
+                         ids=[c[0] for c in INSTANTIATE_CASES])
 def test_bad_instantiate_returns_null(fmus, log, cid, kw, pattern):
     fmu = fmus[PLANT]
     inst = FMU2Slave(guid=kw.get("guid", fmu.md.guid), unzipDirectory=fmu.dir,
@@ -428,7 +441,7 @@ def test_diverging_step_reports_error_not_garbage(fmus, log):
         log.records.clear()
         status = 0
         for k in range(1000):
-            status = expect_error(lambda: inst.doStep(k * 1e-3, 1e-3))
+            status = expect_error(lambda k=k: inst.doStep(k * 1e-3, 1e-3))
             if status:
                 break
         assert status == fmi2Error

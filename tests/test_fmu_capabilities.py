@@ -16,10 +16,12 @@ import math
 
 import numpy as np
 import pytest
+from fmpy.fmi2 import FMU2Slave
+from fmu_access import PAPER_GAINS, STATES
 
 from ilc.plant import CLOSED_LOOP, PLANT
-from fmpy.fmi2 import FMU2Slave
-from fmu_access import PAPER_GAINS, STATES, extract_fmus
+
+pytestmark = pytest.mark.fmu
 
 ANALYTIC_RTOL = 1e-12
 ANALYTIC_ATOL = 1e-12
@@ -32,15 +34,15 @@ OUTPUTS = {PLANT: STATES, CLOSED_LOOP: STATES + ("tau_pivot", "tau_motor")}
 DERS = tuple("der_" + n for n in STATES)
 
 
-
-
 @pytest.fixture(scope="module")
-def fmus(tmp_path_factory):
-    return extract_fmus(tmp_path_factory)
+def fmus(extracted_fmus):
+    """Both FMUs, extracted once per session (tests/conftest.py)."""
+    return extracted_fmus
 
 
 def params_for(name, x0=(0.3, -0.2, -0.5, 2.0), sparsity=False, **extra):
-    p = dict(zip(("theta1_start", "theta2_start", "omega1_start", "omega2_start"), x0))
+    p = dict(zip(("theta1_start", "theta2_start", "omega1_start", "omega2_start"), x0,
+                 strict=True))
     if name == CLOSED_LOOP:
         p.update(PAPER_GAINS, gain_rate=0.8)
     if name == CLOSED_LOOP and sparsity:  # cross gains too: every declared dependency is live
@@ -188,18 +190,19 @@ class Analytic:
 
     def __init__(self, p):
         self.p = p
-        self.I = p["m1"] * p["l1"] ** 2 + p["m2"] * p["l2"] ** 2 + p["i1"]
+        self.inertia = p["m1"] * p["l1"] ** 2 + p["m2"] * p["l2"] ** 2 + p["i1"]
         self.mgl = (p["m1"] * p["l1"] + p["m2"] * p["l2"]) * p["g"]
         self.i2 = p["i2"]
 
     def plant(self, x):
         """A (4x4), B (4x2) of the plant; outputs = states (C = I, D = 0)."""
-        I, i2, c = self.I, self.i2, self.mgl * math.cos(x[0])
+        inertia, i2, c = self.inertia, self.i2, self.mgl * math.cos(x[0])
         A = np.zeros((4, 4))
         A[0, 2] = A[1, 3] = 1.0
-        A[2, 0] = c / I
-        A[3, 0] = -c / I
-        B = np.array([[0, 0], [0, 0], [1 / I, -1 / I], [-1 / I, (I + i2) / (I * i2)]])
+        A[2, 0] = c / inertia
+        A[3, 0] = -c / inertia
+        B = np.array([[0, 0], [0, 0], [1 / inertia, -1 / inertia],
+                      [-1 / inertia, (inertia + i2) / (inertia * i2)]])
         return A, B
 
     def closed_loop(self, t, x):
@@ -354,8 +357,10 @@ def test_model_structure_matches_sparsity(fmus, name):
         for dvar in deps:
             assert dvar.name in knowns, f"{name_u} depends on {dvar.name}, not a state or input"
             declared[i, knowns.index(dvar.name)] = True
-    missing = [(unknowns[i], knowns[j]) for i, j in zip(*np.nonzero(nz & ~declared))]
-    extra = [(unknowns[i], knowns[j]) for i, j in zip(*np.nonzero(declared & ~nz))]
+    missing = [(unknowns[i], knowns[j])
+               for i, j in zip(*np.nonzero(nz & ~declared), strict=True)]
+    extra = [(unknowns[i], knowns[j])
+             for i, j in zip(*np.nonzero(declared & ~nz), strict=True)]
     assert not missing, f"nonzero partials not declared: {missing}"
     assert not extra, f"declared dependencies that are numerically zero: {extra}"
     # plant outputs: states only (no direct feedthrough)
@@ -372,7 +377,8 @@ UNITS = {"m1": "kg", "m2": "kg", "l1": "m", "l2": "m", "i1": "kg.m2", "i2": "kg.
          "g": "m/s2", "theta1_start": "rad", "theta2_start": "rad", "omega1_start": "rad/s",
          "omega2_start": "rad/s", "Kp1": "N.m/rad", "Kp2": "N.m/rad", "Kd1": "N.m.s/rad",
          "Kd2": "N.m.s/rad", "Kp12": "N.m/rad", "Kp21": "N.m/rad",
-         "Kd12": "N.m.s/rad", "Kd21": "N.m.s/rad", "gain_rate": "1/s", "tau_pivot": "N.m", "tau_motor": "N.m",
+         "Kd12": "N.m.s/rad", "Kd21": "N.m.s/rad", "gain_rate": "1/s", "tau_pivot": "N.m",
+         "tau_motor": "N.m",
          "u_ff_pivot": "N.m", "u_ff_motor": "N.m", "theta1_ref": "rad", "theta2_ref": "rad",
          "omega1_ref": "rad/s", "omega2_ref": "rad/s", "theta1": "rad", "theta2": "rad",
          "omega1": "rad/s", "omega2": "rad/s", "der_theta1": "rad/s", "der_theta2": "rad/s",
@@ -404,9 +410,9 @@ def test_parameter_defaults_are_table1(fmus, name):
     p = fmus[name].params
     table1 = dict(m1=3.3081, m2=0.33081, l1=0.06, l2=0.044, i1=0.03146, i2=0.00041, g=9.81)
     assert {k: p[k] for k in table1} == table1
-    I = p["m1"] * p["l1"] ** 2 + p["m2"] * p["l2"] ** 2 + p["i1"]
+    inertia = p["m1"] * p["l1"] ** 2 + p["m2"] * p["l2"] ** 2 + p["i1"]
     mgl = (p["m1"] * p["l1"] + p["m2"] * p["l2"]) * p["g"]
-    assert math.sqrt(mgl / I) == pytest.approx(6.89, abs=0.005)  # upright pole, rad/s
+    assert math.sqrt(mgl / inertia) == pytest.approx(6.89, abs=0.005)  # upright pole, rad/s
 
 
 # ------------------------------------------------------------------------ instances
@@ -438,7 +444,7 @@ def test_interleaved_instances_do_not_interfere(fmus):
     finally:
         for s in (a, b, c, me):
             s.freeInstance()
-    for sep, tog in zip(separate, together):
+    for sep, tog in zip(separate, together, strict=True):
         assert np.array_equal(sep, tog)
     assert not np.array_equal(separate[0], separate[1])
 

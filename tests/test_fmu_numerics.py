@@ -18,10 +18,12 @@ import math
 import numpy as np
 import pytest
 from fmpy.fmi2 import fmi2LastSuccessfulTime
+from fmu_access import PAPER_GAINS, STATES
 from scipy.integrate import solve_ivp
 
 from ilc.plant import CLOSED_LOOP, PLANT
-from fmu_access import PAPER_GAINS, STATES, extract_fmus
+
+pytestmark = pytest.mark.fmu
 
 THETA_TOL = 1e-8        # rad, FMU vs. Radau reference, default FMU tolerance
 COARSE_TOL = 1e-8       # rad, one 0.37 s step vs. 370 steps of 1 ms
@@ -30,11 +32,10 @@ REF_RTOL = REF_ATOL = 1e-12
 CL_INPUTS = ("u_ff_pivot", "u_ff_motor", "theta1_ref", "theta2_ref", "omega1_ref", "omega2_ref")
 
 
-
-
 @pytest.fixture(scope="module")
-def fmus(tmp_path_factory):
-    return extract_fmus(tmp_path_factory)
+def fmus(extracted_fmus):
+    """Both FMUs, extracted once per session (tests/conftest.py)."""
+    return extracted_fmus
 
 
 def run_cs(slave, fmu, inputs, times, coeffs):
@@ -63,18 +64,20 @@ class Physics:
     """Corrected eq. 15 with the FMU's Table 1 parameters (read from its model description)."""
 
     def __init__(self, p):
-        self.I = p["m1"] * p["l1"] ** 2 + p["m2"] * p["l2"] ** 2 + p["i1"]
+        self.inertia = p["m1"] * p["l1"] ** 2 + p["m2"] * p["l2"] ** 2 + p["i1"]
         self.mgl = (p["m1"] * p["l1"] + p["m2"] * p["l2"]) * p["g"]
         self.i2 = p["i2"]
 
     def acc(self, th1, tp, tm):
-        I, i2, s = self.I, self.i2, self.mgl * math.sin(th1)
-        return (tp - tm + s) / I, (-i2 * tp + (I + i2) * tm - i2 * s) / (I * i2)
+        inertia, i2, s = self.inertia, self.i2, self.mgl * math.sin(th1)
+        return ((tp - tm + s) / inertia,
+                (-i2 * tp + (inertia + i2) * tm - i2 * s) / (inertia * i2))
 
     def dacc(self, th1):
         """Partials of (a1, a2) w.r.t. (theta1, tau_pivot, tau_motor)."""
-        I, i2, c = self.I, self.i2, self.mgl * math.cos(th1)
-        return (c / I, 1 / I, -1 / I), (-c / I, -1 / I, (I + i2) / (I * i2))
+        inertia, i2, c = self.inertia, self.i2, self.mgl * math.cos(th1)
+        return ((c / inertia, 1 / inertia, -1 / inertia),
+                (-c / inertia, -1 / inertia, (inertia + i2) / (inertia * i2)))
 
 
 def plant_model(ph):
@@ -106,8 +109,8 @@ def closed_loop_model(ph, kp1, kp2, kd1, kd2, rate):
         # d tau_pivot / d x = w (-kp1, 0, -kd1, 0); d tau_motor / d x = w (0, -kp2, 0, -kd2)
         dtp = (-w * kp1, 0.0, -w * kd1, 0.0)
         dtm = (0.0, -w * kp2, 0.0, -w * kd2)
-        r1 = [d1p * a + d1m * b for a, b in zip(dtp, dtm)]
-        r2 = [d2p * a + d2m * b for a, b in zip(dtp, dtm)]
+        r1 = [d1p * a + d1m * b for a, b in zip(dtp, dtm, strict=True)]
+        r2 = [d2p * a + d2m * b for a, b in zip(dtp, dtm, strict=True)]
         r1[0] += d1t
         r2[0] += d2t
         return np.array(((0, 0, 1, 0), (0, 0, 0, 1), r1, r2))
@@ -152,7 +155,8 @@ def tracking_refs(t):
 
 
 def start_params(x0):
-    return dict(zip(("theta1_start", "theta2_start", "omega1_start", "omega2_start"), x0))
+    return dict(zip(("theta1_start", "theta2_start", "omega1_start", "omega2_start"), x0,
+                    strict=True))
 
 
 def grid(t_end, h):
@@ -192,6 +196,7 @@ def test_plant_smooth_torques_matches_radau(fmus, record_property):
     assert err <= THETA_TOL
 
 
+@pytest.mark.slow   # the stiff Radau reference over T = 3 s: 12-16 s each
 @pytest.mark.parametrize("gain_rate", [0.0, 0.8])
 def test_closed_loop_tracking_matches_radau(fmus, gain_rate, record_property):
     fmu = fmus[CLOSED_LOOP]
@@ -281,7 +286,7 @@ def test_coarse_step_equals_fine_steps(fmus, model):
     try:
         s.setReal(in_vr, list(inputs.values()))
         t = 0.0
-        for k in range(n_coarse):
+        for _ in range(n_coarse):
             s.doStep(t, H)
             t = t + H
             coarse.append(s.getReal(out_vr))

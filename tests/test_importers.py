@@ -20,6 +20,8 @@ import runners  # noqa: E402
 from ilc.fmi import fmu_path
 from ilc.plant import CLOSED_LOOP, PLANT  # noqa: E402
 
+pytestmark = [pytest.mark.fmu, pytest.mark.importers]
+
 TOLERANCE = 1e-9
 IN_CI = os.environ.get("CI", "").lower() == "true"
 

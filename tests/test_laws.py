@@ -3,9 +3,19 @@
 import numpy as np
 import pytest
 
-from ilc.laws import (D, P, PD, Combined, CurrentCycle, Gain, PaperSteps, PreviousCycle,
-                      QFilter, TrialRecord)
 from ilc.fmi.interpolation import input_polynomials
+from ilc.laws import (
+    PD,
+    Combined,
+    CurrentCycle,
+    D,
+    Gain,
+    P,
+    PaperSteps,
+    PreviousCycle,
+    QFilter,
+    TrialRecord,
+)
 from ilc.master import time_grid
 
 

@@ -6,9 +6,9 @@ import scipy.linalg as sla
 from scipy.integrate import solve_ivp
 
 from ilc.analysis import lifted as lf
+from ilc.fmi.interpolation import input_polynomials, input_stencil
 from ilc.laws import PD
 from ilc.plant.model import upright_model
-from ilc.fmi.interpolation import input_polynomials, input_stencil
 
 TABLE1 = dict(m1=3.3081, m2=0.33081, l1=0.06, l2=0.044, i1=0.03146, i2=0.00041, g=9.81)
 RNG = np.random.default_rng(7)
@@ -55,13 +55,14 @@ def test_structured_norms_match_dense(vel_d, h, n):
     P = lf.lifted_matrix(sysd, n)
     lam = np.exp(0.8 * h * np.arange(n))
     for gains in (np.broadcast_to(400 * np.eye(2), (n, 2, 2)),
-                  lam[:, None, None] * 400 * np.eye(2), np.broadcast_to(0.3 * np.eye(2), (n, 2, 2))):
+                  lam[:, None, None] * 400 * np.eye(2),
+                  np.broadcast_to(0.3 * np.eye(2), (n, 2, 2))):
         Ld = sla.block_diag(*gains)
         mats = [P, np.eye(2 * n) - P @ Ld, np.linalg.inv(np.eye(2 * n) + P @ Ld)]
         stacks = [lf.StateSpaceStack.shift(sysd, n), lf.StateSpaceStack.previous_cycle(sysd, gains),
                   lf.StateSpaceStack.current_cycle(sysd, gains)]
         v = RNG.standard_normal(2 * n)
-        for st, M in zip(stacks, mats):
+        for st, M in zip(stacks, mats, strict=True):
             d = np.linalg.norm(M, 2)
             assert lf.stack_norm(st) == pytest.approx(d, rel=1e-7)
             op = st.operator()
@@ -131,7 +132,8 @@ def test_trial_model_refuses_unactuated_feedback():
         lf.TrialModel(sys, 0.01, 10, PD(1.0, 1.0), "master")
 
 
-@pytest.mark.parametrize("m", [1, 2, 3])
+# m = 3 takes ~20 s here (m = 1, 2: ~4 s each)
+@pytest.mark.parametrize("m", [1, 2, pytest.param(3, marks=pytest.mark.slow)])
 def test_stack_norm_any_start_and_width(m):
     # random time-varying stack: the fast Riccati sweep (m <= 2) against the
     # general one, and the exact bracket from a too-low or too-high start

@@ -1,9 +1,8 @@
 """Linearisation at the upright: analytic, control.linearize of the FMU, directional derivatives."""
 
+import control
 import numpy as np
 import pytest
-
-import control
 
 from ilc.fmi import FMU
 from ilc.fmi import linearize as fl
@@ -64,13 +63,13 @@ def test_bad_input_names_the_field():
 
 
 @pytest.fixture(scope="module")
-def plant_fmu():
-    from ilc.fmi import fmu_path
+def plant_fmu(fmu_paths):
     from ilc.plant import PLANT
 
-    return fmu_path(PLANT)
+    return fmu_paths[PLANT]
 
 
+@pytest.mark.fmu
 def test_defaults_come_from_the_fmu(plant_fmu):
     # the vocabulary's Table 1 (read from fmu/spec) is what the built FMU declares
     from ilc.fmi import read_model
@@ -81,6 +80,7 @@ def test_defaults_come_from_the_fmu(plant_fmu):
     assert {k: declared[k] for k in p} == p
 
 
+@pytest.mark.fmu
 @pytest.mark.parametrize("actuation", ["fully-actuated", "single-motor"])
 def test_fmu_linearisation_agrees(plant_fmu, actuation):
     r = fl.compare_jacobians(plant_fmu, actuation=actuation)
@@ -90,6 +90,7 @@ def test_fmu_linearisation_agrees(plant_fmu, actuation):
     assert np.sort(lin.poles().real) == pytest.approx([-6.8912, 0, 0, 6.8912], abs=1e-4)
 
 
+@pytest.mark.fmu
 def test_fmu_derivatives_off_the_upright(plant_fmu):
     x = np.array([0.7, 0.3, -1.0, 2.0])
     u = np.array([0.3, -0.2])

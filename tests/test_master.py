@@ -10,7 +10,7 @@ from ilc.analysis.sampled import check_sampled_loop
 from ilc.experiment import Experiment, load_experiment, make_runner, run_experiment
 from ilc.experiment.scenarios import paper_experiment
 from ilc.fmi import fmu_path
-from ilc.laws import D, P, PD
+from ilc.laws import PD, D, P
 from ilc.master import TrialRunner, time_grid
 from ilc.plant import CLOSED_LOOP, PLANT
 from ilc.plant.model import rhs, upright_model
@@ -21,6 +21,7 @@ def short_d():
     return paper_experiment("d-type", horizon=0.5, trials=3).resolve()
 
 
+@pytest.mark.fmu
 def test_reset_between_trials_repeats_exactly(short_d):
     t, y_ref = short_d.t, short_d.reference
     u = np.column_stack([0.3 * np.sin(5 * t), 0.01 * np.cos(2 * t)])
@@ -34,6 +35,7 @@ def test_reset_between_trials_repeats_exactly(short_d):
     assert c.trial == 3
 
 
+@pytest.mark.fmu
 def test_saved_state_reset_matches_fmi2reset(short_d):
     t, y_ref = short_d.t, short_d.reference
     u = np.column_stack([0.2 * np.cos(4 * t), 0.0 * t])
@@ -46,6 +48,7 @@ def test_saved_state_reset_matches_fmi2reset(short_d):
     np.testing.assert_allclose(s1[0].y, s1[1].y, rtol=0, atol=1e-12)
 
 
+@pytest.mark.fmu
 def test_closed_loop_reports_applied_torque(short_d):
     # tau = u_ff + Kd (omega_ref - omega) at every node (eq. 8 inside the FMU)
     t, y_ref = short_d.t, short_d.reference
@@ -55,6 +58,7 @@ def test_closed_loop_reports_applied_torque(short_d):
     np.testing.assert_allclose(rec.u_fb, 400.0 * rec.error[:, 2:], rtol=1e-9, atol=1e-12)
 
 
+@pytest.mark.fmu
 def test_closed_loop_applies_the_full_gain_matrix(short_d):
     # every entry of a 2x4 K reaches its own FMU parameter (diagonal and cross gains):
     # tau = u_ff + exp(n t) K e at every node; the cross terms are too big to hide
@@ -68,7 +72,7 @@ def test_closed_loop_applies_the_full_gain_matrix(short_d):
                      feedback=fb, placement="fmu") as runner:
         rec = runner.run_trial(u, y_ref)
         read = dict(zip(runner.param_names, runner.instance.slave.getReal(runner.instance.vr(
-            runner.param_names))))
+            runner.param_names)), strict=True))
     assert read["Kp12"] == 7.0 and read["Kd12"] == -30.0
     assert read["Kp21"] == -5.0 and read["Kd21"] == 20.0 and read["gain_rate"] == 0.3
     expected = np.exp(0.3 * t)[:, None] * (rec.error @ K.T)
@@ -77,6 +81,7 @@ def test_closed_loop_applies_the_full_gain_matrix(short_d):
     assert np.max(np.abs(rec.u_fb - diagonal)) > 1e-3
 
 
+@pytest.mark.fmu
 def test_input_derivatives_reach_the_plant():
     # open-loop plant over 0.2 s with smooth torques: the quadratic input
     # polynomial tracks the exact input far better than a hold
@@ -97,6 +102,7 @@ def test_input_derivatives_reach_the_plant():
     assert errors[2] < 0.2 * errors[1] and errors[1] < 0.2 * errors[0]
 
 
+@pytest.mark.fmu
 def test_sampled_paper_gains_are_refused():
     sys = upright_model(actuation="fully-actuated")
     with pytest.raises(ValueError, match=r"unstable at step h=0.001.*ClosedLoop FMU"):
@@ -107,6 +113,7 @@ def test_sampled_paper_gains_are_refused():
         run_experiment(exp)
 
 
+@pytest.mark.fmu
 def test_paper_steps_without_stabiliser_diverges_and_keeps_trials():
     exp = paper_experiment("d-type", trials=5, horizon=1.0,
                            law=dict(type="paper-steps", feedback="none", learn_Kp=80.0,
@@ -144,6 +151,7 @@ def test_toml_round_trip(tmp_path):
         load_experiment(tmp_path / "bad.toml")
 
 
+@pytest.mark.fmu
 def test_run_command_writes_traces_config_metrics(tmp_path):
     from ilc.cli import main
 
@@ -162,6 +170,7 @@ def test_run_command_writes_traces_config_metrics(tmp_path):
     assert rc == 2        # refused up front (a configuration error), printed as one line
 
 
+@pytest.mark.fmu
 def test_fmu_failure_stops_the_run_cleanly():
     from ilc.laws import PreviousCycle
     from ilc.master import run_ilc

@@ -9,12 +9,12 @@ within rounding: per element ``|a - b| <= 1e-12 * max(1, |b|)``
 
 import shutil
 
+import modelica
 import numpy as np
 import pytest
 from fmpy import extract, read_model_description
 from fmpy.fmi2 import FMU2Model, fmi2Real
 
-import modelica
 from ilc.fmi import fmu_path
 from ilc.plant import CLOSED_LOOP, PLANT
 
@@ -108,6 +108,7 @@ def random_point(rng, name, defaults, inputs):
     return rng.uniform(0.0, 3.0), states, input_values, parameters
 
 
+@pytest.mark.fmu
 @pytest.mark.parametrize("name", MODELS)
 def test_modelica_derivatives_match_fmu_model_exchange(name, compiled):
     model = compiled[name]
@@ -128,7 +129,8 @@ def test_modelica_derivatives_match_fmu_model_exchange(name, compiled):
             actual = derivatives(time, [states[n] for n in modelica_states], input_values,
                                  parameters)
             actual = np.array([actual[modelica_states.index(n)] for n in instance.states])
-            ratio = np.abs(actual - expected) / (RELATIVE_TOLERANCE * np.maximum(1.0, np.abs(expected)))
+            ratio = np.abs(actual - expected) / (
+                RELATIVE_TOLERANCE * np.maximum(1.0, np.abs(expected)))
             assert np.all(ratio <= 1.0), (
                 f"{name} at t={time}, states={states}, inputs={input_values}, "
                 f"parameters={parameters}: Modelica {actual} vs FMU {expected}")
@@ -136,6 +138,7 @@ def test_modelica_derivatives_match_fmu_model_exchange(name, compiled):
         instance.close()
 
 
+@pytest.mark.fmu
 @pytest.mark.parametrize("name", MODELS)
 def test_modelica_defaults_equal_fmu_start_values(name, compiled, descriptions):
     model = compiled[name]
@@ -151,6 +154,7 @@ def test_modelica_defaults_equal_fmu_start_values(name, compiled, descriptions):
         assert modelica.fmu_variable_name(str(state.start)) == f"{state_name}_start"
 
 
+@pytest.mark.fmu
 @pytest.mark.parametrize("name", MODELS)
 def test_modelica_units_equal_fmu_units(name, descriptions):
     modelica_units = modelica.variable_units(name)

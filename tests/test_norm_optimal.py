@@ -1,13 +1,14 @@
 """Norm-optimal ILC: the structured solves against the dense formula, and on the FMU."""
 
+from itertools import pairwise
+
 import numpy as np
 import pytest
 
 from ilc.analysis import lifted as lf
-from ilc.laws import PD, TrialRecord
-from ilc.plant.model import upright_model
-from ilc.laws import NormOptimal
 from ilc.experiment import single_motor_lqr
+from ilc.laws import PD, NormOptimal, TrialRecord
+from ilc.plant.model import upright_model
 
 TABLE1 = dict(m1=3.3081, m2=0.33081, l1=0.06, l2=0.044, i1=0.03146, i2=0.00041, g=9.81)
 
@@ -54,7 +55,7 @@ def test_error_never_grows_on_the_model_and_limits_hold():
         rec = TrialRecord(t, u, u + law.feedback(t, e), np.zeros_like(e), e)
         u = law.update(rec)
         assert np.all(np.abs(u) <= np.array([0.3, 0.05]) + 1e-9)
-    assert all(b <= a * (1 + 1e-10) for a, b in zip(norms, norms[1:]))
+    assert all(b <= a * (1 + 1e-10) for a, b in pairwise(norms))
     assert norms[-1] < norms[0]
 
 
@@ -68,6 +69,7 @@ def test_bad_weights_name_the_field():
         NormOptimal(model, torque_limits=-1.0)
 
 
+@pytest.mark.fmu
 def test_norm_optimal_on_the_fmu():
     from ilc.experiment import paper_experiment, run_experiment
 

@@ -7,6 +7,9 @@ import pytest
 from ilc.experiment import PAPER_SCENARIOS, PAPER_TABLE2
 from ilc.reports.reproduce import reproduce
 
+# the paper's three scenarios x 20 trials, re-verified, plotted and reported
+pytestmark = [pytest.mark.fmu, pytest.mark.slow]
+
 
 @pytest.fixture(scope="module")
 def reproduction(tmp_path_factory):

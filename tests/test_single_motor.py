@@ -9,6 +9,7 @@ from ilc.experiment import make_runner, run_experiment, single_motor_experiment,
 from ilc.plant.model import pendulum_model, upright_model
 
 
+@pytest.mark.fmu
 def test_lqr_loop_stable_on_design_and_mismatched_model():
     problem = single_motor_experiment().resolve()
     design, gain = problem.design, problem.feedback
@@ -21,6 +22,7 @@ def test_lqr_loop_stable_on_design_and_mismatched_model():
     assert problem.fmu_parameters["i1"] == pytest.approx(1.1 * design["i1"])
 
 
+@pytest.mark.fmu
 def test_in_fmu_loop_is_the_continuous_lqr_and_stable_on_both_models():
     import control
 
@@ -40,6 +42,7 @@ def test_in_fmu_loop_is_the_continuous_lqr_and_stable_on_both_models():
     assert abs(sampled.K[1, 0] - gain.K[1, 0]) > 0.05 * abs(gain.K[1, 0])
 
 
+@pytest.mark.fmu
 def test_fmu_applies_the_lqr_cross_gains():
     problem = single_motor_experiment("single-motor-fmu", trials=1, horizon=0.5,
                                       x0=[0.02, 0.0, 0.1, 0.0]).resolve()
@@ -61,6 +64,7 @@ def test_fmu_applies_the_lqr_cross_gains():
     assert np.max(np.abs(rec.error[:, 0])) < 0.03        # stabilised, not falling
 
 
+@pytest.mark.fmu
 @pytest.mark.parametrize("key", ["single-motor", "single-motor-fmu", "single-motor-previous"])
 def test_theta1_error_below_1e4_within_10_trials(key):
     exp = single_motor_experiment(key)
@@ -77,6 +81,7 @@ def test_theta1_error_below_1e4_within_10_trials(key):
         np.testing.assert_array_equal(rec.tau[:, 0], rec.disturbance[:, 0])
 
 
+@pytest.mark.fmu
 def test_repeating_disturbance_is_learnt_varying_is_not():
     rep = run_experiment(single_motor_experiment("single-motor-repeating", trials=6))
     var = run_experiment(single_motor_experiment("single-motor-varying", trials=6))
@@ -90,6 +95,7 @@ def test_repeating_disturbance_is_learnt_varying_is_not():
     assert not np.allclose(d(1), d(2))
 
 
+@pytest.mark.fmu
 def test_in_fmu_loop_learns_a_repeating_disturbance_on_the_pivot_input():
     exp = single_motor_experiment("single-motor-repeating", placement="fmu", trials=6)
     res = run_experiment(exp)
@@ -109,6 +115,7 @@ def test_single_motor_refuses_pivot_gains_and_paper_reference():
         single_motor_experiment(reference=dict(kind="paper"))
 
 
+@pytest.mark.fmu
 def test_mismatch_reaches_the_fmu():
     exp = single_motor_experiment(trials=1, horizon=0.5)
     problem = exp.resolve()
@@ -124,6 +131,7 @@ def test_mismatch_reaches_the_fmu():
     assert np.max(np.abs(ys[0][:, 0] - ys[1][:, 0])) > 1e-6
 
 
+@pytest.mark.fmu
 def test_run_command_takes_the_in_fmu_lqr_from_toml(tmp_path):
     import json
 
@@ -145,6 +153,7 @@ def test_run_command_takes_the_in_fmu_lqr_from_toml(tmp_path):
                  "--horizon", "0.5", "--out", str(out), "--quiet"]) == 0
 
 
+@pytest.mark.fmu
 def test_reproduce_extras_compare_the_two_loops(tmp_path):
     import io
     import json

@@ -19,14 +19,26 @@ Lifted (trial domain)
     (:class:`ilc.analysis.lifted.TrialModel`).
 """
 
+from __future__ import annotations
+
+from collections.abc import Sequence
+from typing import TYPE_CHECKING, Any
+
 import numpy as np
 import scipy.linalg as sla
+from numpy.typing import ArrayLike
 from scipy.sparse.linalg import LinearOperator
 
 from ..errors import ConfigurationError
 from ..plant.vocabulary import INPUT_NAMES, N_STATES, Actuation
 from . import lifted as lf
 from .sampled import model_actuation
+
+if TYPE_CHECKING:   # the laws import the analysis: no import of them at run time
+    import control
+
+    from ..laws.base import LearningLaw
+    from ..laws.operators import Gain
 
 __all__ = ["arimoto", "learned_signal", "continuous_conditions", "lifted_conditions",
            "frequency_condition", "frequency_response", "iteration_operator",
@@ -41,7 +53,7 @@ def _rho(M):
     return float(np.max(np.abs(np.linalg.eigvals(M)))) if M.size else 0.0
 
 
-def arimoto(CB, gain):
+def arimoto(CB: ArrayLike, gain: ArrayLike) -> dict[str, float]:
     """Arimoto's contraction conditions for one learning gain.
 
     Parameters
@@ -90,7 +102,8 @@ def arimoto(CB, gain):
     return out
 
 
-def learned_signal(K, actuation=Actuation.FULL):
+def learned_signal(K: ArrayLike, actuation: Actuation | str = Actuation.FULL
+                   ) -> tuple[np.ndarray, np.ndarray]:
     """Learned output and gain of a PD learning/feedback operator.
 
     A gain ``u = K e`` (``K``: 2x4 on ``[e1, e2, e3, e4]``) restricted to the
@@ -98,6 +111,13 @@ def learned_signal(K, actuation=Actuation.FULL):
     row's velocity gain, or its position gain if that is zero) so that
     ``z = C_z x`` is the signal the law learns from: ``C_z = [0 I]`` (the
     velocities) for D-type gains, ``[Kd^-1 Kp  I]`` for PD.
+
+    Parameters
+    ----------
+    K : array_like, shape (2, 4)
+        The gain from ``[e1, e2, e3, e4]`` to ``[tau_pivot, tau_motor]``.
+    actuation : Actuation or str, optional
+        Which torques are actuated (the ``m`` rows kept).
 
     Returns
     -------
@@ -119,13 +139,15 @@ def learned_signal(K, actuation=Actuation.FULL):
     return rows / np.array(scale)[:, None], S
 
 
-def continuous_conditions(CB, gain, rate=0.0, horizon=0.0, n_grid=301):
+def continuous_conditions(CB: ArrayLike, gain: ArrayLike, rate: float = 0.0,
+                          horizon: float = 0.0, n_grid: int = 301) -> dict[str, Any]:
     """Arimoto conditions over ``t in [0, T]`` for ``G(t) = exp(n t) G0``.
 
     Parameters
     ----------
-    CB : array_like (p, m)
-    gain : array_like (m, p)
+    CB : array_like, shape (p, m)
+        First Markov parameter of the learned output.
+    gain : array_like, shape (m, p)
         ``G0``.
     rate : float
         ``n`` (0: constant gain).
@@ -157,7 +179,9 @@ def continuous_conditions(CB, gain, rate=0.0, horizon=0.0, n_grid=301):
 
 
 # ------------------------------------------------------------------ lifted
-def lifted_conditions(sysd, gains, n=None, structured=True, tol=1e-8):
+def lifted_conditions(sysd: control.StateSpace | tuple, gains: ArrayLike,
+                      n: int | None = None, structured: bool = True,
+                      tol: float = 1e-8) -> dict[str, float]:
     """Lifted convergence numbers of ``u_{k+1} = u_k + L e_k`` on model ``sysd``.
 
     ``P`` is the shift-convention lifted matrix of ``sysd`` (learned output,
@@ -166,11 +190,15 @@ def lifted_conditions(sysd, gains, n=None, structured=True, tol=1e-8):
     Parameters
     ----------
     sysd : control.StateSpace (discrete) or tuple (A, B, C)
+        Discrete model of the learned output.
     gains : ndarray, shape (n, m, p) or (m, p)
+        The learning gains ``L_i`` per step, or one gain for every step.
     n : int, optional
         Steps (when ``gains`` is one matrix).
     structured : bool
         Use the FFT / chunked operators (True) or dense matrices.
+    tol : float
+        Relative tolerance of the structured norms.
 
     Returns
     -------
@@ -225,13 +253,16 @@ def frequency_response(sysd, omega):
     return np.array([C @ np.linalg.solve(zk * np.eye(n) - A, B) + D for zk in z])
 
 
-def frequency_condition(sysd, gain, q=None, omega=None, lead=1):
+def frequency_condition(sysd: control.StateSpace | tuple, gain: ArrayLike,
+                        q: ArrayLike | None = None, omega: ArrayLike | None = None,
+                        lead: int = 1) -> tuple[float, np.ndarray, np.ndarray, bool]:
     """Frequency-domain sufficient condition ``sup_w s_max(Q (I - e^{jw lead} P L))``.
 
     Parameters
     ----------
-    sysd : discrete model (stable; the condition means nothing otherwise)
-    gain : array_like (m, p)
+    sysd : control.StateSpace (discrete) or tuple (A, B, C[, D])
+        Discrete model (stable; the condition means nothing otherwise).
+    gain : array_like, shape (m, p)
         ``L``.
     q : array_like, optional
         ``|Q(e^{jw})|`` on ``omega`` (default 1).
@@ -317,7 +348,8 @@ def _channel_select(n, channels):
                           dtype=np.float64)
 
 
-def iteration_operator(model, law, channels=(0, 1, 2, 3)):
+def iteration_operator(model: lf.TrialModel, law: LearningLaw,
+                       channels: Sequence[int] = (0, 1, 2, 3)) -> tuple[LinearOperator, str]:
     """Per-trial map of a learning law on the linear trial model.
 
     Without a Q-filter the error obeys ``e_{k+1} = E e_k`` with
@@ -340,7 +372,9 @@ def iteration_operator(model, law, channels=(0, 1, 2, 3)):
     Returns
     -------
     op : LinearOperator
+        ``E`` (error space) or ``Q (I - L G)`` (input space).
     space : {"error", "input"}
+        Which of the two ``op`` is.
     """
     lp = law.lifted_parts()
     if law.feedback != model.feedback:
@@ -383,7 +417,8 @@ def iteration_operator(model, law, channels=(0, 1, 2, 3)):
     return T, "input"
 
 
-def operator_spectral_radius(op, tol=1e-8, maxiter=None, block=None):
+def operator_spectral_radius(op: LinearOperator | np.ndarray, tol: float = 1e-8,
+                             maxiter: int | None = None, block: int | None = None) -> float:
     """Largest eigenvalue modulus of a (non-symmetric) operator.
 
     Dense eigenvalues up to 600 columns, ARPACK (``eigs``) above.  With
@@ -391,6 +426,22 @@ def operator_spectral_radius(op, tol=1e-8, maxiter=None, block=None):
     eigenvalues of its diagonal blocks: a lifted map with a defective
     eigenvalue (a unit lower-triangular one, say) scatters its computed
     eigenvalues by about ``eps^(1/N)``.
+
+    Parameters
+    ----------
+    op : LinearOperator or ndarray
+        Square operator (e.g. from :func:`iteration_operator`).
+    tol : float
+        Relative accuracy of the ARPACK eigenvalue.
+    maxiter : int, optional
+        ARPACK iteration limit (default: ARPACK's).
+    block : int, optional
+        Block size of a block lower-triangular ``op`` (dense case only).
+
+    Returns
+    -------
+    float
+        The spectral radius; NaN when ARPACK converges to no eigenvalue.
     """
     from scipy.sparse.linalg import ArpackNoConvergence, eigs
 
@@ -416,9 +467,13 @@ def operator_spectral_radius(op, tol=1e-8, maxiter=None, block=None):
     return float(np.max(np.abs(vals)))
 
 
-def trial_frequency_condition(sys, gain, h, kind="current", placement="fmu", interpolation=0,
-                              stabilizer=None, shift=1, weight=1.0, q=None, omega=None,
-                              actuation=None):
+def trial_frequency_condition(sys: control.StateSpace, gain: Gain, h: float,
+                              kind: str = "current", placement: str = "fmu",
+                              interpolation: int = 0, stabilizer: Gain | None = None,
+                              shift: int = 1, weight: float = 1.0, q: ArrayLike | None = None,
+                              omega: ArrayLike | None = None,
+                              actuation: Actuation | str | None = None
+                              ) -> tuple[float, np.ndarray, np.ndarray, bool]:
     """Frequency-domain condition of the per-trial map as the master runs it.
 
     With the learned output ``z = C_z x`` and gain ``S`` of
@@ -435,11 +490,42 @@ def trial_frequency_condition(sys, gain, h, kind="current", placement="fmu", int
     :func:`ilc.lifted.input_stencil`).  ``sup_w s_max(Q E(e^{jw})) < 1`` is
     sufficient for monotone convergence of long trials.
 
+    Parameters
+    ----------
+    sys : control.StateSpace
+        Continuous model (states ``[theta1, theta2, omega1, omega2]``,
+        actuated torques as inputs).
+    gain : Gain
+        The law's operator: the current-cycle feedback (``kind="current"``)
+        or the previous-cycle learning gain; it defines ``C_z`` and ``S``.
+    h : float
+        Communication step.
+    kind : {"current", "previous"}
+        Which learning the map is of.
+    placement : {"fmu", "master"}
+        Where the loop runs during the trial: continuously in the FMU or
+        sampled and held in the master.
+    interpolation : {0, 1, 2}
+        Order of the master's input polynomial.
+    stabilizer : Gain, optional
+        Non-learning feedback applied during a previous-cycle trial.
+    shift : int
+        ``s``: the previous-cycle law learns from ``e_k(t + s h)``.
+    weight : float
+        Frozen gain weight ``w`` (``exp(n t)`` at the time considered).
+    q : array_like, optional
+        ``|Q(e^{jw})|`` on ``omega`` (default 1).
+    omega : array_like, optional
+        Frequencies in rad/sample on ``(0, pi]`` (default 2000 log-spaced).
+    actuation : Actuation or str, optional
+        Default: from the model's inputs.
+
     Returns
     -------
     sup : float
     omega : ndarray (rad/sample)
     sigma : ndarray
+        ``s_max(Q E(e^{jw}))`` at each frequency.
     stable : bool
         Whether ``Phi`` is stable (otherwise ``sup`` certifies nothing).
     """

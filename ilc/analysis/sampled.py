@@ -20,14 +20,21 @@ and the critical step of ``ilc analyze`` (:func:`critical_step`) both use
 
 from __future__ import annotations
 
+from collections.abc import Callable
 from dataclasses import dataclass
+from typing import TYPE_CHECKING, Any
 
 import numpy as np
 import scipy.linalg as sla
+from numpy.typing import ArrayLike
 
 from ..errors import ConfigurationError
-from ..laws.operators import Gain
 from ..plant.vocabulary import Actuation
+
+if TYPE_CHECKING:   # the laws import the analysis: no import of them at run time
+    import control
+
+    from ..laws.operators import Gain
 
 __all__ = ["zoh", "gain_weights", "growth_margin", "LoopStability", "loop_stability",
            "largest_step", "critical_step", "sampled_loop_radius", "digital_gain_limit",
@@ -71,8 +78,8 @@ def _actuated_gain(sys, gain, actuation) -> tuple[np.ndarray, np.ndarray, np.nda
     (small models in tests and by-hand checks).
     """
     A, B = np.asarray(sys.A, float), np.asarray(sys.B, float)
-    K = np.asarray(gain.K if isinstance(gain, Gain) else gain, dtype=float)
-    rate = float(gain.rate) if isinstance(gain, Gain) else 0.0
+    K = np.asarray(getattr(gain, "K", gain), dtype=float)      # a Gain, or its matrix
+    rate = float(getattr(gain, "rate", 0.0))
     if K.shape == (B.shape[1], A.shape[0]) and actuation is None:
         return A, B, K, rate
     act = model_actuation(sys) if actuation is None else Actuation.parse(actuation)
@@ -108,11 +115,32 @@ class LoopStability:
     fastest_pole: float
 
 
-def loop_stability(A, B, K, rate: float, h: float, horizon: float = 0.0,
-                   discrete=None) -> LoopStability:
+def loop_stability(A: ArrayLike, B: ArrayLike, K: ArrayLike, rate: float, h: float,
+                   horizon: float = 0.0,
+                   discrete: tuple[np.ndarray, np.ndarray] | None = None) -> LoopStability:
     """Evaluate the criterion of the module docstring for the actuated gain ``K`` at ``h``.
 
-    ``discrete``: ``zoh(A, B, h)`` when already computed (scans over gains at one step).
+    Parameters
+    ----------
+    A : array_like, shape (n, n)
+        Continuous state matrix.
+    B : array_like, shape (n, m)
+        Continuous input matrix (the actuated torques).
+    K : array_like, shape (m, n)
+        The actuated rows of the feedback gain, ``u = lambda(t) K (x_ref - x)``.
+    rate : float
+        Exponent ``n`` of the gain weight ``lambda(t) = exp(n t)``.
+    h : float
+        Sampling step.
+    horizon : float, optional
+        Trial length ``T`` (for the gain weights and the margin; 0: none).
+    discrete : (ndarray, ndarray), optional
+        ``zoh(A, B, h)`` when already computed (scans over gains at one step).
+
+    Returns
+    -------
+    LoopStability
+        The numbers at the worst gain weight.
     """
     Ad, Bd = zoh(A, B, h) if discrete is None else discrete
     margin = growth_margin(h, horizon)
@@ -128,11 +156,26 @@ def loop_stability(A, B, K, rate: float, h: float, horizon: float = 0.0,
     return worst
 
 
-def largest_step(ok, h_max: float, rtol: float = 1e-6, h_min: float = 1e-15) -> float:
+def largest_step(ok: Callable[[float], bool], h_max: float, rtol: float = 1e-6,
+                 h_min: float = 1e-15) -> float:
     """Largest ``h <= h_max`` with ``ok(h)`` true, by bisection on a log scale.
 
-    ``ok`` is assumed true below some step and false above it (the sampled
-    loop's stability).  Returns 0 when no step down to ``h_min`` is ok.
+    Parameters
+    ----------
+    ok : callable(float) -> bool
+        Assumed true below some step and false above it (the sampled
+        loop's stability).
+    h_max : float
+        Largest step tried (returned when ``ok(h_max)``).
+    rtol : float, optional
+        Relative width of the final bracket.
+    h_min : float, optional
+        Smallest step tried.
+
+    Returns
+    -------
+    float
+        The step; 0 when no step down to ``h_min`` is ok.
     """
     if ok(h_max):
         return h_max
@@ -154,7 +197,8 @@ def largest_step(ok, h_max: float, rtol: float = 1e-6, h_min: float = 1e-15) -> 
     return float(lo)
 
 
-def critical_step(sys, gain, horizon: float = 0.0, actuation=None, h_max: float = 1.0) -> float:
+def critical_step(sys: control.StateSpace, gain: Gain | ArrayLike, horizon: float = 0.0,
+                  actuation: Actuation | str | None = None, h_max: float = 1.0) -> float:
     """Largest step at which the sampled loop is as stable as the continuous one.
 
     Parameters
@@ -169,17 +213,35 @@ def critical_step(sys, gain, horizon: float = 0.0, actuation=None, h_max: float 
     actuation : Actuation or str, optional
         Default: from the model's inputs.
     h_max : float
+        Largest step considered.
 
     Returns
     -------
     float
+        The critical step (0 if the loop is unstable at every step).
     """
     A, B, K, rate = _actuated_gain(sys, gain, actuation)
     return largest_step(lambda h: loop_stability(A, B, K, rate, h, horizon).stable, h_max)
 
 
-def sampled_loop_radius(sys, gain, h: float, horizon: float = 0.0, actuation=None) -> dict:
+def sampled_loop_radius(sys: control.StateSpace, gain: Gain | ArrayLike, h: float,
+                        horizon: float = 0.0, actuation: Actuation | str | None = None
+                        ) -> dict[str, Any]:
     """Spectral radius of the current-cycle feedback sampled at step ``h``.
+
+    Parameters
+    ----------
+    sys : control.StateSpace
+        Continuous model (states ``[theta1, theta2, omega1, omega2]``,
+        actuated torques as inputs).
+    gain : Gain or array_like
+        The feedback ``exp(n t) K`` (an array: ``K``, constant).
+    h : float
+        Sampling step.
+    horizon : float, optional
+        Trial length ``T`` (for the gain weights).
+    actuation : Actuation or str, optional
+        Default: from the model's inputs.
 
     Returns
     -------
@@ -198,12 +260,30 @@ def sampled_loop_radius(sys, gain, h: float, horizon: float = 0.0, actuation=Non
             "rho_continuous": float(np.max(np.abs(np.exp(poles * h))))}
 
 
-def digital_gain_limit(sys, gain, h: float, horizon: float = 0.0, actuation=None,
-                       scales=None) -> dict:
+def digital_gain_limit(sys: control.StateSpace, gain: Gain | ArrayLike, h: float,
+                       horizon: float = 0.0, actuation: Actuation | str | None = None,
+                       scales: ArrayLike | None = None) -> dict[str, Any]:
     """How much of a feedback gain a digital loop at step ``h`` can have.
 
     Scales the whole gain by ``s`` and finds the largest ``s`` for which the
     criterion holds at ``h``.
+
+    Parameters
+    ----------
+    sys : control.StateSpace
+        Continuous model (states ``[theta1, theta2, omega1, omega2]``,
+        actuated torques as inputs).
+    gain : Gain or array_like
+        The feedback ``exp(n t) K`` (an array: ``K``, constant).
+    h : float
+        Sampling step.
+    horizon : float, optional
+        Trial length ``T`` (for the gain weights and the margin).
+    actuation : Actuation or str, optional
+        Default: from the model's inputs.
+    scales : array_like, optional
+        Increasing scales scanned (default 361 log-spaced from 1e-6 to 1e3);
+        the largest stable one is refined by bisection.
 
     Returns
     -------
@@ -249,7 +329,8 @@ def _distinct(a: float, b: float) -> tuple[str, str]:
     return repr(a), repr(b)
 
 
-def check_sampled_loop(sys, gain, step: float, horizon: float = 0.0, actuation=None) -> float:
+def check_sampled_loop(sys: control.StateSpace, gain: Gain | ArrayLike, step: float,
+                       horizon: float = 0.0, actuation: Actuation | str | None = None) -> float:
     """Refuse a sampled current-cycle loop that is unstable at its step.
 
     Parameters

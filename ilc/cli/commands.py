@@ -14,7 +14,7 @@ from ..experiment.run import run_experiment
 from ..experiment.scenarios import scenario
 from ..fmi.build import build_fmus
 from ..plant.vocabulary import ERROR_NAMES, MODEL_NAMES
-from ..reports.analysis_study import analyze
+from ..reports.analysis import analyze
 from ..reports.demo import run_demo
 from ..reports.reproduce import reproduce
 from ..reports.traces import save_traces

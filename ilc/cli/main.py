@@ -11,6 +11,7 @@ from __future__ import annotations
 import argparse
 import json
 import sys
+from collections.abc import Sequence
 
 from ..errors import EXIT_CODES, ConfigurationError, ILCError
 from ..experiment.config import CONFIGURATIONS, DISTURBANCE_KINDS, FEEDBACK_KINDS
@@ -177,8 +178,22 @@ def _exit_code(exc: BaseException) -> int:
     return 1
 
 
-def main(argv=None) -> int:
-    """Run the command line; return the exit code."""
+def main(argv: Sequence[str] | None = None) -> int:
+    """Run the command line; return the exit code.
+
+    Parameters
+    ----------
+    argv : sequence of str, optional
+        The arguments after the program name (default: ``sys.argv[1:]``);
+        ``--debug`` anywhere re-raises errors with their traceback.
+
+    Returns
+    -------
+    int
+        0 on success, else the code of the error's class
+        (:data:`ilc.errors.EXIT_CODES`), 1 for an internal error, 130 when
+        interrupted.
+    """
     parser = build_parser()
     argv = sys.argv[1:] if argv is None else list(argv)
     debug = "--debug" in argv        # accepted anywhere on the line

@@ -1,25 +1,26 @@
 """Experiments: configuration, the resolved problem, named scenarios, runs and metrics."""
 
 from .config import (
-                     CONFIGURATIONS,
-                     DisturbanceConfig,
-                     Experiment,
-                     LawConfig,
-                     ReferenceConfig,
-                     load_experiment,
+    CONFIGURATIONS,
+    DisturbanceConfig,
+    Experiment,
+    ReferenceConfig,
+    load_experiment,
+    resolve,
 )
 from .design import feedback_gain, single_motor_lqr, single_motor_poles
+from .law_config import LawConfig
 from .metrics import TrialMetrics, error_history, summary, trial_metrics
-from .problem import Problem, resolve
+from .problem import Problem
 from .run import ExperimentResult, build_law, make_runner, run_experiment, verify_feedforward
 from .scenarios import (
-                     PAPER_SCENARIOS,
-                     PAPER_TABLE2,
-                     SCENARIOS,
-                     SINGLE_MOTOR,
-                     paper_experiment,
-                     scenario,
-                     single_motor_experiment,
+    PAPER_SCENARIOS,
+    PAPER_TABLE2,
+    SCENARIOS,
+    SINGLE_MOTOR,
+    paper_experiment,
+    scenario,
+    single_motor_experiment,
 )
 from .signals import Disturbance, reference
 

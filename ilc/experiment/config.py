@@ -59,28 +59,30 @@ from __future__ import annotations
 import copy
 import dataclasses
 import json
+import tomllib
 from dataclasses import dataclass, field
 from pathlib import Path
-from typing import Any
 
 import numpy as np
-import tomllib
 
-from ..errors import ConfigurationError
+from ..errors import ConfigurationError, FMUError
+from ..fmi.access import read_model
+from ..fmi.build import fmu_path
 from ..fmi.interpolation import ORDERS
 from ..laws.base import law_class
-from ..laws.operators import QFilter, gain_matrix
 from ..master.runner import PLACEMENTS, TOLERANCE_RANGE, time_grid
-from ..plant.vocabulary import N_STATES, PARAMETER_NAMES, Actuation
+from ..plant.vocabulary import CLOSED_LOOP, N_STATES, PARAMETER_NAMES, PLANT, Actuation
 from ..validate import choice, number
-from .problem import Problem, resolve
+from .design import feedback_gain
+from .law_config import FEEDBACK_KINDS, LawConfig
+from .problem import Problem, frozen_array
+from .signals import Disturbance, reference
 
 __all__ = ["LawConfig", "ReferenceConfig", "DisturbanceConfig", "Experiment",
-           "load_experiment", "CONFIGURATIONS", "FEEDBACK_KINDS", "REFERENCE_KINDS",
+           "load_experiment", "resolve", "CONFIGURATIONS", "FEEDBACK_KINDS", "REFERENCE_KINDS",
            "DISTURBANCE_KINDS"]
 
 CONFIGURATIONS = tuple(a.value for a in Actuation)
-FEEDBACK_KINDS = ("pd", "lqr", "none")
 REFERENCE_KINDS = ("paper", "sine")
 DISTURBANCE_KINDS = ("none", "repeating", "varying")
 
@@ -98,123 +100,20 @@ def _from_dict(cls, data, prefix):
 
 
 @dataclass
-class LawConfig:
-    """Learning law, its current-cycle feedback, its Q-filter and its own options.
-
-    Attributes
-    ----------
-    type : str
-        A registered law (:func:`ilc.laws.law_types`): ``current``
-        (current-cycle ILC, eq. 8-10, the applied feedback is stored),
-        ``previous`` (``u + L e(t + shift h)``, eq. 6, over the feedback as a
-        non-learning stabiliser), ``combined``, ``paper-steps`` (the paper's
-        Step 1-3 as written), ``none`` (repeat), ``norm-optimal``.
-    feedback : {"pd", "lqr", "none"}
-        Current-cycle feedback: PD with ``Kp``, ``Kd``, ``rate``; ``lqr``: the
-        single-motor stabiliser designed on the design model (weights
-        ``lqr_q`` on ``[theta1, omega1]``, ``lqr_r``), by ``dlqr`` at the
-        step when sampled in the master, by continuous ``lqr`` when it runs
-        inside the ClosedLoop FMU (its cross gains ``Kp21``, ``Kd21``).
-    Kp, Kd : gain
-        Feedback gains (number, ``[pivot, motor]`` or 2x2, the off-diagonal
-        entries being cross-coupling gains); the defaults are the paper's
-        D-type law (``Kd = 400``).
-    rate : float
-        ``n`` of the exponential variable gain ``exp(n t)`` (eq. 10).
-    lqr_q : [float, float]
-    lqr_r : float
-    q_cutoff : float or None
-        Zero-phase Q-filter cut-off (rad/s); None: no filter.
-    q_order : int
-    options : dict
-        The law's own keys (its class's ``options``), completed with their
-        defaults; in TOML they sit directly in ``[law]``.
-    """
-
-    type: str = "current"
-    feedback: str = "pd"
-    Kp: Any = 0.0
-    Kd: Any = 400.0
-    rate: float = 0.0
-    lqr_q: list = field(default_factory=lambda: [1e4, 1.0])
-    lqr_r: float = 1e-2
-    q_cutoff: float | None = None
-    q_order: int = 2
-    options: dict = field(default_factory=dict)
-
-    COMMON = ("type", "feedback", "Kp", "Kd", "rate", "lqr_q", "lqr_r", "q_cutoff", "q_order")
-
-    def __post_init__(self):
-        cls = law_class(self.type)
-        unknown = sorted(set(self.options) - set(cls.options))
-        if unknown:
-            raise ConfigurationError(
-                f"unknown field(s) [law] {', '.join(unknown)} for law type {self.type!r}; "
-                f"known: {', '.join(sorted(self.COMMON + tuple(cls.options)))}")
-        self.options = {**copy.deepcopy(cls.options), **self.options}
-
-    @classmethod
-    def from_dict(cls, data) -> LawConfig:
-        """From a ``[law]`` table (common keys and the law's own keys side by side)."""
-        if not isinstance(data, dict):
-            raise ConfigurationError(f"law must be a table, got {data!r}")
-        data = dict(data)
-        options = dict(data.pop("options", {}) or {})
-        common = {k: data.pop(k) for k in list(data) if k in cls.COMMON}
-        options.update(data)          # the rest: the law's own keys (checked in __post_init__)
-        return cls(**common, options=options)
-
-    def to_dict(self) -> dict:
-        """Flat ``[law]`` table."""
-        d = {k: getattr(self, k) for k in self.COMMON}
-        d.update(self.options)
-        return d
-
-    def validate(self, actuation: Actuation) -> None:
-        """Check every field for the given reading; raise naming the bad one."""
-        p = "law."
-        cls = law_class(self.type)
-        choice(p + "feedback", self.feedback, FEEDBACK_KINDS)
-        for name in ("Kp", "Kd"):
-            gain_matrix(p + name, getattr(self, name))
-        number(p + "rate", self.rate)
-        if self.q_cutoff is not None:
-            number(p + "q_cutoff", self.q_cutoff, positive=True)
-        number(p + "q_order", self.q_order, positive=True, integer=True)
-        if not isinstance(self.lqr_q, (list, tuple)) or len(self.lqr_q) != 2:
-            raise ConfigurationError(f"{p}lqr_q must be two weights [theta1, omega1], "
-                                     f"got {self.lqr_q!r}")
-        for w in self.lqr_q:
-            number(p + "lqr_q", w, nonneg=True)
-        number(p + "lqr_r", self.lqr_r, positive=True)
-        if cls.needs_feedback and self.feedback == "none":
-            raise ConfigurationError(f"{p}feedback: a {self.type} law needs a current-cycle "
-                                     f"feedback")
-        if self.feedback == "pd":
-            gains = [gain_matrix(p + n, getattr(self, n)) for n in ("Kp", "Kd")]
-            if cls.needs_feedback and not any(np.any(G) for G in gains):
-                raise ConfigurationError(f"{p}Kp, {p}Kd: the current-cycle feedback gains are "
-                                         f"all zero")
-            for n, G in zip(("Kp", "Kd"), gains, strict=True):
-                actuation.check_gain(p + n, G)
-        elif self.feedback == "lqr" and actuation is not Actuation.MOTOR:
-            raise ConfigurationError("law.feedback: 'lqr' is the single-motor stabiliser; "
-                                     "use 'pd' for the fully actuated reading")
-        cls.validate_options(self.options, actuation.channels)
-
-    def q_filter(self) -> QFilter | None:
-        """The Q-filter, or None."""
-        return None if self.q_cutoff is None else QFilter(self.q_cutoff, self.q_order)
-
-
-@dataclass
 class ReferenceConfig:
     """Reference trajectory.
 
-    ``paper``: ``theta1 = sin 3t, theta2 = cos 3t`` (eq. 16-17);
-    ``sine``: ``theta1 = amplitude sin(frequency t)`` with the wheel free
-    (its reference follows from the design model's inverse dynamics and is
-    not tracked).
+    Attributes
+    ----------
+    kind : {"paper", "sine"}
+        ``paper``: ``theta1 = sin 3t, theta2 = cos 3t`` (eq. 16-17);
+        ``sine``: ``theta1 = amplitude sin(frequency t)`` with the wheel free
+        (its reference follows from the design model's inverse dynamics and
+        is not tracked).
+    amplitude : float
+        Of the ``sine`` reference (rad).
+    frequency : float
+        Of the ``sine`` reference (rad/s).
     """
 
     kind: str = "paper"
@@ -231,9 +130,22 @@ class ReferenceConfig:
 class DisturbanceConfig:
     """Disturbance torque on ``tau_pivot``: ``amplitude sin(frequency t + phase)``.
 
-    ``repeating``: the same every trial; ``varying``: amplitude and phase
-    drawn per trial (amplitude scaled by ``1 + variation N(0, 1)``, phase
-    uniform), from ``seed``.
+    Attributes
+    ----------
+    kind : {"none", "repeating", "varying"}
+        ``none``: no disturbance; ``repeating``: the same every trial;
+        ``varying``: amplitude and phase drawn per trial (amplitude scaled
+        by ``1 + variation N(0, 1)``, phase uniform), from ``seed``.
+    amplitude : float
+        Torque amplitude (N m).
+    frequency : float
+        Angular frequency (rad/s).
+    phase : float
+        Phase (rad) of the ``repeating`` disturbance, offset of the ``varying`` one.
+    variation : float
+        Relative standard deviation of the ``varying`` amplitude.
+    seed : int
+        Seed of the ``varying`` draws (reproducible per trial).
     """
 
     kind: str = "none"
@@ -454,8 +366,25 @@ def _clean(v):
     return v
 
 
-def load_experiment(path) -> Experiment:
-    """Read an :class:`Experiment` from a TOML (or JSON) file."""
+def load_experiment(path: str | Path) -> Experiment:
+    """Read an :class:`Experiment` from a TOML (or JSON) file.
+
+    Parameters
+    ----------
+    path : str or Path
+        The experiment file; a ``.json`` suffix is read as JSON, anything
+        else as TOML (see the module docstring for the layout).
+
+    Returns
+    -------
+    Experiment
+        Validated.
+
+    Raises
+    ------
+    ConfigurationError
+        When the file is missing, does not parse, or a field is invalid.
+    """
     path = Path(path)
     if not path.is_file():
         raise ConfigurationError(f"no experiment file {path}")
@@ -466,3 +395,46 @@ def load_experiment(path) -> Experiment:
         raise ConfigurationError(f"{path}: {exc}") from None
     return Experiment.from_dict(data)
 
+
+def resolve(exp: Experiment) -> Problem:
+    """Resolve an experiment into a :class:`Problem` (reads the FMU's model description once).
+
+    Parameters
+    ----------
+    exp : Experiment
+        A validated experiment (copied into the problem).
+
+    Returns
+    -------
+    Problem
+
+    Raises
+    ------
+    FMUError
+        When the FMU is missing or declares no Table 1 parameter of the plant.
+    """
+    act = exp.actuation
+    t = time_grid(exp.horizon, exp.step)
+    law = exp.law
+    in_fmu = law.feedback != "none" and exp.placement == "fmu"
+    path = str(exp.fmu) if exp.fmu is not None else str(fmu_path(CLOSED_LOOP if in_fmu else PLANT))
+    info = read_model(path)
+    missing = [k for k in PARAMETER_NAMES if k not in info.parameters]
+    if missing:
+        raise FMUError(f"{path} declares no parameter(s) {', '.join(missing)}")
+    design = {k: info.parameters[k] for k in PARAMETER_NAMES}
+    design.update({k: float(v) for k, v in exp.parameters.items()})
+    fmu_params = dict(design)
+    for k, f in exp.mismatch.items():
+        fmu_params[k] = fmu_params[k] * float(f)
+    feedback = feedback_gain(law, design, exp.step if exp.placement == "master" else None)
+    ref = exp.reference
+    y_ref = reference(ref.kind, t, design, ref.amplitude, ref.frequency)
+    x0 = y_ref[0] if exp.x0 is None else exp.x0
+    d = exp.disturbance
+    return Problem(experiment=copy.deepcopy(exp), actuation=act, t=frozen_array(t), design=design,
+                   fmu_parameters=fmu_params, fmu_path=path, reference=frozen_array(y_ref),
+                   x0=frozen_array(x0),
+                   disturbance=Disturbance(d.kind, float(d.amplitude), float(d.frequency),
+                                           float(d.phase), float(d.variation), int(d.seed)),
+                   feedback=feedback)

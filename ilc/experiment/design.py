@@ -9,6 +9,7 @@ from ..analysis.sampled import zoh
 from ..laws.operators import PD, Gain
 from ..plant.model import pendulum_model
 from ..plant.vocabulary import INPUT_NAMES, N_INPUTS, N_STATES, STATE_NAMES
+from .law_config import LawConfig
 
 __all__ = ["feedback_gain", "single_motor_lqr", "single_motor_poles"]
 
@@ -16,12 +17,13 @@ _MOTOR, _THETA1, _OMEGA1 = (INPUT_NAMES.index("tau_motor"), STATE_NAMES.index("t
                             STATE_NAMES.index("omega1"))
 
 
-def feedback_gain(law, design: dict, step: float | None) -> Gain | None:
+def feedback_gain(law: LawConfig, design: dict, step: float | None) -> Gain | None:
     """The current-cycle feedback a law configuration asks for.
 
     Parameters
     ----------
     law : LawConfig
+        Its ``feedback`` kind (``pd``, ``lqr``, ``none``) and gains.
     design : dict
         Design-model parameters.
     step : float or None
@@ -31,6 +33,7 @@ def feedback_gain(law, design: dict, step: float | None) -> Gain | None:
     Returns
     -------
     Gain or None
+        None for ``feedback = "none"``.
     """
     if law.feedback == "none":
         return None

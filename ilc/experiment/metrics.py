@@ -7,6 +7,7 @@ wheel (2, 4), i.e. the columns of ``TrialRecord.error``.
 
 from __future__ import annotations
 
+from collections.abc import Iterable, Sequence
 from dataclasses import asdict, dataclass
 
 import numpy as np
@@ -67,8 +68,14 @@ def trial_metrics(record: TrialRecord, tolerance=None) -> TrialMetrics:
                         reached=reached)
 
 
-def error_history(metrics) -> tuple[np.ndarray, np.ndarray]:
+def error_history(metrics: Iterable[TrialMetrics | TrialRecord]
+                  ) -> tuple[np.ndarray, np.ndarray]:
     """Max |error| and RMS per trial from :class:`TrialMetrics` (or records).
+
+    Parameters
+    ----------
+    metrics : iterable of TrialMetrics or TrialRecord
+        One per trial, in order; records are turned into metrics first.
 
     Returns
     -------
@@ -88,12 +95,15 @@ def first_below(values, threshold: float) -> int | None:
     return int(idx[0]) + 1 if idx.size else None
 
 
-def summary(metrics, channels=(0, 1, 2, 3), threshold=1e-4, tolerance=(1e-6, 1e-6)) -> dict:
+def summary(metrics: Sequence[TrialMetrics | TrialRecord],
+            channels: Sequence[int] = (0, 1, 2, 3), threshold: float = 1e-4,
+            tolerance: tuple[float, float] = (1e-6, 1e-6)) -> dict:
     """Convergence summary of a run.
 
     Parameters
     ----------
-    metrics : list of TrialMetrics
+    metrics : list of TrialMetrics (or TrialRecord)
+        One per trial, in order.
     channels : sequence of int
         Error channels that count (e.g. ``(0, 2)`` for the pendulum only).
     threshold : float

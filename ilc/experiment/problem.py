@@ -1,14 +1,14 @@
 """The resolved ILC problem: everything a run, a law and the analysis need, as plain data.
 
-:func:`resolve` reads the FMU's model description once (Table 1 defaults),
-designs the current-cycle feedback and samples the reference and the
-initial state; the result is frozen and picklable (numbers, numpy arrays,
-small frozen dataclasses), so it can be shipped to another process.
+:meth:`Experiment.resolve <ilc.experiment.config.Experiment.resolve>` reads
+the FMU's model description once (Table 1 defaults), designs the
+current-cycle feedback and samples the reference and the initial state; the
+result is frozen and picklable (numbers, numpy arrays, small frozen
+dataclasses), so it can be shipped to another process.
 """
 
 from __future__ import annotations
 
-import copy
 from dataclasses import dataclass
 from typing import Any
 
@@ -16,21 +16,27 @@ import numpy as np
 
 from ..analysis.lifted import TrialModel
 from ..analysis.sampled import check_sampled_loop
-from ..errors import ConfigurationError, FMUError
-from ..fmi.access import read_model
-from ..fmi.build import fmu_path
+from ..errors import ConfigurationError
 from ..laws.operators import Gain
 from ..master.loop import DivergenceGuard
-from ..master.runner import time_grid
 from ..plant.model import upright_model
-from ..plant.vocabulary import CLOSED_LOOP, PARAMETER_NAMES, PLANT, Actuation
-from .design import feedback_gain
-from .signals import Disturbance, reference
+from ..plant.vocabulary import Actuation
+from .signals import Disturbance
 
-__all__ = ["Problem", "resolve"]
+__all__ = ["Problem", "frozen_array"]
 
 
-def _frozen(a) -> np.ndarray:
+def frozen_array(a) -> np.ndarray:
+    """A read-only float copy of ``a``.
+
+    Parameters
+    ----------
+    a : array_like
+
+    Returns
+    -------
+    ndarray
+    """
     a = np.array(a, dtype=float)
     a.setflags(write=False)
     return a
@@ -134,7 +140,19 @@ class Problem:
                                channels=self.error_channels)
 
     def trial_model(self, feedback: Gain | None | str = "problem") -> TrialModel:
-        """The linear trial model on the design model, as the master runs the trials."""
+        """The linear trial model on the design model, as the master runs the trials.
+
+        Parameters
+        ----------
+        feedback : Gain, None or "problem"
+            The current-cycle feedback the model applies: ``"problem"`` (the
+            default) for the problem's own, a law's own gain, or None.
+
+        Returns
+        -------
+        TrialModel
+            With the problem's step, steps, placement, interpolation and actuation.
+        """
         fb = self.feedback if feedback == "problem" else feedback
         return TrialModel(upright_model(self.design, self.actuation), self.step, self.n_steps,
                           fb, self.placement, self.interpolation, actuation=self.actuation)
@@ -156,33 +174,4 @@ class Problem:
 
     def replace(self, **changes) -> Problem:
         """The problem of ``experiment.replace(**changes)`` (resolved again)."""
-        return resolve(self.experiment.replace(**changes))
-
-
-def resolve(exp) -> Problem:
-    """Resolve an experiment into a :class:`Problem` (reads the FMU's model description once)."""
-    act = exp.actuation
-    t = time_grid(exp.horizon, exp.step)
-    law = exp.law
-    in_fmu = law.feedback != "none" and exp.placement == "fmu"
-    path = str(exp.fmu) if exp.fmu is not None else str(fmu_path(CLOSED_LOOP if in_fmu else PLANT))
-    info = read_model(path)
-    missing = [k for k in PARAMETER_NAMES if k not in info.parameters]
-    if missing:
-        raise FMUError(f"{path} declares no parameter(s) {', '.join(missing)}")
-    design = {k: info.parameters[k] for k in PARAMETER_NAMES}
-    design.update({k: float(v) for k, v in exp.parameters.items()})
-    fmu_params = dict(design)
-    for k, f in exp.mismatch.items():
-        fmu_params[k] = fmu_params[k] * float(f)
-    feedback = feedback_gain(law, design, exp.step if exp.placement == "master" else None)
-    ref = exp.reference
-    y_ref = reference(ref.kind, t, design, ref.amplitude, ref.frequency)
-    x0 = y_ref[0] if exp.x0 is None else exp.x0
-    d = exp.disturbance
-    return Problem(experiment=copy.deepcopy(exp), actuation=act, t=_frozen(t), design=design,
-                   fmu_parameters=fmu_params, fmu_path=path, reference=_frozen(y_ref),
-                   x0=_frozen(x0),
-                   disturbance=Disturbance(d.kind, float(d.amplitude), float(d.frequency),
-                                           float(d.phase), float(d.variation), int(d.seed)),
-                   feedback=feedback)
+        return self.experiment.replace(**changes).resolve()

@@ -5,6 +5,7 @@ from __future__ import annotations
 from dataclasses import dataclass
 
 import numpy as np
+from numpy.typing import ArrayLike
 
 from ..laws.base import LearningLaw, law_class
 from ..master.loop import RunResult, run_ilc
@@ -115,12 +116,26 @@ def run_experiment(experiment: Experiment | Problem, progress=None,
     return ExperimentResult(problem, run, metrics, summ, law.describe())
 
 
-def verify_feedforward(problem: Problem, u_ff, tolerance: float = 1e-12) -> list[float]:
+def verify_feedforward(problem: Problem, u_ff: ArrayLike, tolerance: float = 1e-12
+                       ) -> list[float]:
     """Max |Error 1..4| of one trial of ``u_ff`` re-simulated at a tight tolerance.
 
     The problem's current-cycle feedback is active, as during learning: this
     is the accuracy of the learned input independent of the learning runs'
     integrator tolerance.
+
+    Parameters
+    ----------
+    problem : Problem
+    u_ff : array_like, shape (N+1, 2)
+        The feedforward to check (e.g. ``run.u_next`` or a record's ``u_ff``).
+    tolerance : float, optional
+        FMU integrator relative tolerance of the check.
+
+    Returns
+    -------
+    list of 4 floats
+        ``max_t |Error j|`` for Errors 1-4.
     """
     with make_runner(problem, tolerance=tolerance) as runner:
         rec = runner.run_trial(u_ff, problem.reference, problem.disturbance_signal(1))

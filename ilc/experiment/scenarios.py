@@ -76,7 +76,19 @@ SINGLE_MOTOR = {
 
 
 def paper_experiment(key: str, **changes) -> Experiment:
-    """The paper scenario ``key`` (see :data:`PAPER_SCENARIOS`) as an :class:`Experiment`."""
+    """The paper scenario ``key`` (see :data:`PAPER_SCENARIOS`) as an :class:`Experiment`.
+
+    Parameters
+    ----------
+    key : {"d-type", "pd-type", "exp-d-type"}
+        The scenario.
+    **changes
+        Applied with :meth:`Experiment.replace`.
+
+    Returns
+    -------
+    Experiment
+    """
     if key not in PAPER_SCENARIOS:
         raise ConfigurationError(f"unknown paper scenario {key!r}; known: "
                                  f"{', '.join(PAPER_SCENARIOS)}")
@@ -89,7 +101,20 @@ def paper_experiment(key: str, **changes) -> Experiment:
 
 
 def single_motor_experiment(key: str = "single-motor", **changes) -> Experiment:
-    """A single-motor configuration (see :data:`SINGLE_MOTOR`) as an :class:`Experiment`."""
+    """A single-motor configuration (see :data:`SINGLE_MOTOR`) as an :class:`Experiment`.
+
+    Parameters
+    ----------
+    key : str, optional
+        A key of :data:`SINGLE_MOTOR`.
+    **changes
+        Applied with :meth:`Experiment.replace` over the configuration's own
+        overrides (a table given as a dict updates the configuration's table).
+
+    Returns
+    -------
+    Experiment
+    """
     if key not in SINGLE_MOTOR:
         raise ConfigurationError(f"unknown single-motor configuration {key!r}; known: "
                                  f"{', '.join(SINGLE_MOTOR)}")
@@ -118,8 +143,21 @@ SCENARIOS = {**{k: v[0] for k, v in PAPER_SCENARIOS.items()},
 def scenario(key: str, **changes) -> Experiment:
     """Any named scenario (paper or single-motor) as an :class:`Experiment`.
 
-    The names are those of ``ilc run --scenario`` (:data:`SCENARIOS`);
-    ``changes`` are applied with :meth:`Experiment.replace`.
+    Parameters
+    ----------
+    key : str
+        A name of ``ilc run --scenario`` (a key of :data:`SCENARIOS`).
+    **changes
+        Applied with :meth:`Experiment.replace`.
+
+    Returns
+    -------
+    Experiment
+
+    Raises
+    ------
+    ConfigurationError
+        For an unknown ``key`` (the message lists the known ones).
     """
     if key in PAPER_SCENARIOS:
         return paper_experiment(key, **changes)

@@ -5,6 +5,7 @@ from __future__ import annotations
 from dataclasses import dataclass
 
 import numpy as np
+from numpy.typing import ArrayLike
 from scipy.integrate import cumulative_trapezoid
 
 from ..plant.model import derived_constants
@@ -13,7 +14,7 @@ from ..plant.vocabulary import N_INPUTS
 __all__ = ["reference", "free_wheel", "Disturbance"]
 
 
-def reference(kind: str, t, design: dict, amplitude: float = 0.2,
+def reference(kind: str, t: ArrayLike, design: dict, amplitude: float = 0.2,
               frequency: float = 3.0) -> np.ndarray:
     """Reference outputs ``[theta1, theta2, omega1, omega2]`` on the grid ``t``.
 
@@ -24,8 +25,13 @@ def reference(kind: str, t, design: dict, amplitude: float = 0.2,
         ``sine``: ``theta1 = amplitude sin(frequency t)``, the wheel free
         (:func:`free_wheel`).
     t : ndarray, shape (N+1,)
+        Node grid.
     design : dict
         Design-model parameters (for the wheel reference of ``sine``).
+    amplitude : float, optional
+        ``sine``: amplitude of ``theta1`` (rad).
+    frequency : float, optional
+        ``sine``: angular frequency (rad/s).
 
     Returns
     -------

@@ -16,10 +16,12 @@ import contextlib
 import ctypes
 import shutil
 import tempfile
+from collections.abc import Mapping
 from dataclasses import dataclass
 from pathlib import Path
 
 import numpy as np
+from numpy.typing import ArrayLike
 
 from ..errors import ConfigurationError, FMUError
 from ..plant.vocabulary import INPUT_NAMES, N_STATES, STATE_NAMES
@@ -64,8 +66,23 @@ class ModelInfo:
         return [self.value_references[n] for n in names]
 
 
-def read_model(path) -> ModelInfo:
-    """Read the model description of an FMU file or extracted folder."""
+def read_model(path: str | Path) -> ModelInfo:
+    """Read the model description of an FMU file or extracted folder.
+
+    Parameters
+    ----------
+    path : str or Path
+        The ``.fmu`` file, or a folder it was extracted into.
+
+    Returns
+    -------
+    ModelInfo
+
+    Raises
+    ------
+    FMUError
+        When ``path`` does not exist or holds no readable model description.
+    """
     from fmpy import read_model_description
 
     path = str(path)
@@ -131,23 +148,75 @@ class FMU:
         s.instantiate()
         return s
 
-    def setup(self, inst, params=None, tolerance=None, start_time=0.0):
-        """Set up and initialise an instance (again, e.g. after ``reset``): parameters in
-        initialisation mode."""
+    def setup(self, inst, params: Mapping[str, float] | None = None,
+              tolerance: float | None = None, start_time: float = 0.0) -> None:
+        """Set up and initialise an instance (again, e.g. after ``reset``).
+
+        Parameters
+        ----------
+        inst : fmpy.fmi2.FMU2Slave or fmpy.fmi2.FMU2Model
+            An instantiated instance of this FMU.
+        params : mapping, optional
+            ``{name: value}`` of real variables set in initialisation mode.
+        tolerance : float, optional
+            Relative tolerance for ``fmi2SetupExperiment`` (None: the FMU's default).
+        start_time : float, optional
+            Start time for ``fmi2SetupExperiment``.
+        """
         inst.setupExperiment(tolerance=tolerance, startTime=start_time)
         inst.enterInitializationMode()
         if params:
             inst.setReal([self.vr[k] for k in params], [float(v) for v in params.values()])
         inst.exitInitializationMode()
 
-    def slave(self, params=None, tolerance=None, start_time=0.0, instance_name=None):
-        """An instantiated, initialised co-simulation instance (fmpy ``FMU2Slave``)."""
+    def slave(self, params: Mapping[str, float] | None = None, tolerance: float | None = None,
+              start_time: float = 0.0, instance_name: str | None = None):
+        """An instantiated, initialised co-simulation instance.
+
+        Parameters
+        ----------
+        params : mapping, optional
+            Real variables set in initialisation mode (see :meth:`setup`).
+        tolerance : float, optional
+            Relative tolerance for ``fmi2SetupExperiment``.
+        start_time : float, optional
+            Start time for ``fmi2SetupExperiment``.
+        instance_name : str, optional
+            Default: the model identifier.
+
+        Returns
+        -------
+        fmpy.fmi2.FMU2Slave
+
+        Raises
+        ------
+        FMUError
+            If the FMU has no co-simulation interface.
+        """
         s = self._slave(instance_name)
         self.setup(s, params, tolerance, start_time)
         return s
 
-    def model(self, params=None, instance_name=None):
-        """An instantiated model-exchange instance in continuous-time mode (``FMU2Model``)."""
+    def model(self, params: Mapping[str, float] | None = None,
+              instance_name: str | None = None):
+        """An instantiated, initialised model-exchange instance in continuous-time mode.
+
+        Parameters
+        ----------
+        params : mapping, optional
+            Real variables set in initialisation mode (see :meth:`setup`).
+        instance_name : str, optional
+            Default: the model identifier with ``_me`` appended.
+
+        Returns
+        -------
+        fmpy.fmi2.FMU2Model
+
+        Raises
+        ------
+        FMUError
+            If the FMU does not support model exchange.
+        """
         from fmpy.fmi2 import FMU2Model
 
         if self.md.modelExchange is None:
@@ -160,12 +229,33 @@ class FMU:
         m.enterContinuousTimeMode()
         return m
 
-    def cosimulation(self, instance_name="ilc") -> CoSimulation:
-        """The master's co-simulation fast path (instantiated, not initialised)."""
+    def cosimulation(self, instance_name: str = "ilc") -> CoSimulation:
+        """The master's co-simulation fast path (instantiated, not initialised).
+
+        Parameters
+        ----------
+        instance_name : str, optional
+            Name of the FMU instance.
+
+        Returns
+        -------
+        CoSimulation
+        """
         return CoSimulation(self, self._slave(instance_name))
 
-    def model_exchange(self, params=None) -> ModelExchange:
-        """The plant's right-hand side and Jacobian through model exchange."""
+    def model_exchange(self, params: Mapping[str, float] | None = None) -> ModelExchange:
+        """The plant's right-hand side and Jacobian through model exchange.
+
+        Parameters
+        ----------
+        params : mapping, optional
+            Parameter values set in initialisation mode (any FMU parameter).
+
+        Returns
+        -------
+        ModelExchange
+            Close it (or use it as a context manager) to free the instance.
+        """
         return ModelExchange(self, params)
 
     def steps_counter(self):
@@ -271,8 +361,22 @@ class ModelExchange:
         self._model = fmu.model(params, instance_name="linearize")
         self._closed = False
 
-    def derivatives(self, x, u, t=0.0) -> np.ndarray:
-        """``f(x, u)`` from ``fmi2GetDerivatives`` (``u``: both torques)."""
+    def derivatives(self, x: ArrayLike, u: ArrayLike, t: float = 0.0) -> np.ndarray:
+        """``f(x, u)`` from ``fmi2GetDerivatives``.
+
+        Parameters
+        ----------
+        x : array_like, shape (4,)
+            State ``[theta1, theta2, omega1, omega2]``.
+        u : array_like, shape (2,)
+            Both torques ``[tau_pivot, tau_motor]``.
+        t : float, optional
+            Time.
+
+        Returns
+        -------
+        ndarray, shape (4,)
+        """
         m = self._model
         m.setTime(float(t))
         m.setContinuousStates((ctypes.c_double * N_STATES)(*np.asarray(x, float).ravel()),
@@ -282,8 +386,29 @@ class ModelExchange:
         m.getDerivatives(dx, N_STATES)
         return np.array(dx[:])
 
-    def jacobian(self, x=None, u=None, t=0.0) -> tuple[np.ndarray, np.ndarray]:
-        """``A`` and ``B`` (both torques) from ``fmi2GetDirectionalDerivative``."""
+    def jacobian(self, x: ArrayLike | None = None, u: ArrayLike | None = None,
+                 t: float = 0.0) -> tuple[np.ndarray, np.ndarray]:
+        """``A`` and ``B`` (both torques) from ``fmi2GetDirectionalDerivative``.
+
+        Parameters
+        ----------
+        x : array_like, shape (4,), optional
+            Operating point (default: the upright, zeros).
+        u : array_like, shape (2,), optional
+            Operating torques ``[tau_pivot, tau_motor]`` (default zeros).
+        t : float, optional
+            Time.
+
+        Returns
+        -------
+        A : ndarray, shape (4, 4)
+        B : ndarray, shape (4, 2)
+
+        Raises
+        ------
+        FMUError
+            If the FMU does not provide directional derivatives.
+        """
         if not self.provides_directional_derivative:
             raise FMUError(f"{self.fmu.path} does not provide directional derivatives")
         x = np.zeros(N_STATES) if x is None else x

@@ -11,6 +11,7 @@ import os
 import shutil
 import subprocess
 import sys
+from collections.abc import Sequence
 from pathlib import Path
 
 from ..errors import BuildError, ConfigurationError, FMUError
@@ -40,8 +41,23 @@ def build_dir() -> Path:
     return Path(os.environ.get("ILC_BUILD_DIR", REPO_ROOT / "build"))
 
 
-def build_fmus(build_type: str = "Release", quiet: bool = False, extra_args=()) -> Path:
+def build_fmus(build_type: str = "Release", quiet: bool = False,
+               extra_args: Sequence[str] = ()) -> Path:
     """Configure and build both FMUs with CMake; return the output folder.
+
+    Parameters
+    ----------
+    build_type : str, optional
+        ``CMAKE_BUILD_TYPE`` (``"Release"``, ``"Debug"``, ...).
+    quiet : bool, optional
+        Discard CMake's standard output.
+    extra_args : sequence of str, optional
+        Further arguments of the configure step (e.g. ``-D`` options).
+
+    Returns
+    -------
+    Path
+        The folder holding the built ``.fmu`` files (``<build dir>/fmus``).
 
     Raises
     ------

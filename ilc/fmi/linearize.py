@@ -12,6 +12,10 @@
 
 from __future__ import annotations
 
+from collections.abc import Mapping
+from pathlib import Path
+from typing import Any
+
 import control
 import numpy as np
 
@@ -94,7 +98,8 @@ def _rel_err(X, Y) -> float:
     return float(np.abs(X - Y).max() / scale)
 
 
-def compare_jacobians(fmu=None, params=None, actuation: Actuation | str = Actuation.FULL):
+def compare_jacobians(fmu: str | Path | None = None, params: Mapping[str, float] | None = None,
+                      actuation: Actuation | str = Actuation.FULL) -> dict[str, Any]:
     """Compare the analytic, ``control.linearize`` and directional Jacobians.
 
     Parameters
@@ -105,6 +110,7 @@ def compare_jacobians(fmu=None, params=None, actuation: Actuation | str = Actuat
         Parameter values; the FMU is set to these and the analytic model uses
         them (missing ones: Table 1).
     actuation : Actuation or str
+        Which torques are the inputs of ``B``.
 
     Returns
     -------

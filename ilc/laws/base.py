@@ -120,7 +120,18 @@ class LearningLaw:
         """Forget any memory kept between trials (before a new run)."""
 
     def update(self, record: TrialRecord) -> np.ndarray:
-        """Next trial's feedforward, shape (N+1, 2), from a :class:`TrialRecord`."""
+        """Next trial's feedforward from the record of the trial just run.
+
+        Parameters
+        ----------
+        record : TrialRecord
+            Traces of trial k (its feedforward ``u_ff``, errors, applied torques).
+
+        Returns
+        -------
+        ndarray, shape (N+1, 2)
+            The feedforward ``u_{k+1}`` on the node grid.
+        """
         raise NotImplementedError
 
     def lifted_parts(self) -> LiftedParts:
@@ -132,7 +143,19 @@ class LearningLaw:
         return np.ones(4)
 
     def model_guarantee(self, steps: int = 60) -> dict | None:
-        """What the law promises on its own linear model (None: nothing beyond the conditions)."""
+        """What the law promises on its own linear model.
+
+        Parameters
+        ----------
+        steps : int, optional
+            Iterations of any iterative estimate behind the promise (e.g.
+            Lanczos steps); laws without one ignore it.
+
+        Returns
+        -------
+        dict or None
+            The promised numbers, or None: nothing beyond the convergence conditions.
+        """
         return None
 
     def _finish(self, record: TrialRecord, u: np.ndarray) -> np.ndarray:

@@ -107,6 +107,18 @@ class PreviousCycle(LearningLaw):
         return cls(_learning(o), o["shift"], problem.law.q_filter(), problem.feedback)
 
     def update(self, record: TrialRecord) -> np.ndarray:
+        """``Q(u_k + L e_k(t + s h))``: the learning operator on the shifted error.
+
+        Parameters
+        ----------
+        record : TrialRecord
+            Traces of the trial just run (trial k).
+
+        Returns
+        -------
+        ndarray, shape (N+1, 2)
+            The feedforward of trial k+1.
+        """
         correction = self.learning(record.t, shifted(record.error, self.shift))
         return self._finish(record, record.u_ff + correction)
 
@@ -142,6 +154,18 @@ class CurrentCycle(LearningLaw):
         return cls(problem.feedback, problem.law.q_filter())
 
     def update(self, record: TrialRecord) -> np.ndarray:
+        """``Q(u_k + u_fb,k)``: the applied feedforward plus the applied feedback.
+
+        Parameters
+        ----------
+        record : TrialRecord
+            Traces of the trial just run (trial k).
+
+        Returns
+        -------
+        ndarray, shape (N+1, 2)
+            The feedforward of trial k+1.
+        """
         return self._finish(record, record.u_ff + record.u_fb)
 
     def lifted_parts(self) -> LiftedParts:
@@ -187,6 +211,18 @@ class Combined(LearningLaw):
         return cls(_learning(o), problem.feedback, o["shift"], problem.law.q_filter())
 
     def update(self, record: TrialRecord) -> np.ndarray:
+        """``Q(u_k + u_fb,k + L_pc e_k(t + s h))``: both terms.
+
+        Parameters
+        ----------
+        record : TrialRecord
+            Traces of the trial just run (trial k).
+
+        Returns
+        -------
+        ndarray, shape (N+1, 2)
+            The feedforward of trial k+1.
+        """
         correction = self.learning(record.t, shifted(record.error, self.shift))
         return self._finish(record, record.u_ff + record.u_fb + correction)
 
@@ -239,6 +275,18 @@ class PaperSteps(LearningLaw):
         self._e_prev = None
 
     def update(self, record: TrialRecord) -> np.ndarray:
+        """``u_k + Kp e[k] + Kd (e[k] - e[k-1])`` on the position errors (Step 1-3).
+
+        Parameters
+        ----------
+        record : TrialRecord
+            Traces of the trial just run (trial k).
+
+        Returns
+        -------
+        ndarray, shape (N+1, 2)
+            The feedforward of trial k+1.
+        """
         e = record.error[:, :2]
         e_prev = np.zeros_like(e) if self._e_prev is None else self._e_prev
         if e_prev.shape != e.shape:
@@ -263,4 +311,16 @@ class Repeat(LearningLaw):
         return cls(problem.feedback)
 
     def update(self, record: TrialRecord) -> np.ndarray:
+        """``u_k``: the feedforward of the trial just run, unchanged.
+
+        Parameters
+        ----------
+        record : TrialRecord
+            Traces of the trial just run (trial k).
+
+        Returns
+        -------
+        ndarray, shape (N+1, 2)
+            The feedforward of trial k+1.
+        """
         return record.u_ff.copy()

@@ -18,6 +18,8 @@ preconditioner.  Optional torque limits turn the step into a
 bound-constrained least-squares problem (:func:`scipy.optimize.lsq_linear`).
 """
 
+from __future__ import annotations
+
 import numpy as np
 from scipy.sparse.linalg import LinearOperator, cg
 
@@ -26,6 +28,7 @@ from ..errors import ConfigurationError, SolverError
 from ..plant.vocabulary import N_INPUTS, N_STATES
 from ..validate import weights
 from .base import LearningLaw, LiftedParts, register_law
+from .record import TrialRecord
 
 __all__ = ["NormOptimal", "RiccatiSolver"]
 
@@ -166,6 +169,19 @@ class NormOptimal(LearningLaw):
         return np.sqrt(self.q)
 
     def model_guarantee(self, steps: int = 60) -> dict:
+        """The norm-optimal promise on the law's own trial model.
+
+        Parameters
+        ----------
+        steps : int, optional
+            Lanczos iterations of :meth:`predicted_rate`.
+
+        Returns
+        -------
+        dict
+            ``predicted_input_rate`` (:meth:`predicted_rate`) and
+            ``bound_Q_norm`` = 1: the error norm ``||e||_Q`` never grows on the model.
+        """
         return {"predicted_input_rate": self.predicted_rate(steps), "bound_Q_norm": 1.0}
 
     def describe(self):
@@ -226,7 +242,19 @@ class NormOptimal(LearningLaw):
             du = np.zeros_like(du)
         return du.reshape(n + 1, m)
 
-    def update(self, record):
+    def update(self, record: TrialRecord) -> np.ndarray:
+        """``u_k`` plus the (torque-limited) norm-optimal step for the errors of trial k.
+
+        Parameters
+        ----------
+        record : TrialRecord
+            Traces of the trial just run; its grid must be the model's.
+
+        Returns
+        -------
+        ndarray, shape (N+1, 2)
+            The feedforward of trial k+1 (zero on unactuated channels).
+        """
         act = self.model.channels
         u = np.asarray(record.u_ff, float)[:, act]
         e = record.error[1:]

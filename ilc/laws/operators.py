@@ -10,6 +10,7 @@ experiment configuration alike.
 from __future__ import annotations
 
 import numpy as np
+from numpy.typing import ArrayLike
 
 from ..errors import ConfigurationError
 from ..plant.vocabulary import N_INPUTS, N_STATES
@@ -17,8 +18,21 @@ from ..plant.vocabulary import N_INPUTS, N_STATES
 __all__ = ["gain_matrix", "Gain", "P", "D", "PD", "QFilter", "shifted"]
 
 
-def gain_matrix(name: str, value) -> np.ndarray:
+def gain_matrix(name: str, value: ArrayLike) -> np.ndarray:
     """A 2x2 per-channel gain from a number, a ``[pivot, motor]`` pair or a 2x2 matrix.
+
+    Parameters
+    ----------
+    name : str
+        Name of the gain in error messages (e.g. ``"law.Kd"``).
+    value : float, sequence of 2 floats or array_like, shape (2, 2)
+        A number (the same gain on both channels), the ``[pivot, motor]``
+        diagonal, or the full matrix from the joint errors to
+        ``[tau_pivot, tau_motor]``.
+
+    Returns
+    -------
+    ndarray, shape (2, 2)
 
     Raises
     ------
@@ -100,21 +114,59 @@ class Gain:
         return f"Gain(K={self.K.tolist()}, rate={self.rate})"
 
 
-def P(Kp, rate: float = 0.0) -> Gain:
-    """P-type operator: ``exp(n t) Kp (theta_ref - theta)``."""
+def P(Kp: ArrayLike, rate: float = 0.0) -> Gain:
+    """P-type operator: ``exp(n t) Kp (theta_ref - theta)``.
+
+    Parameters
+    ----------
+    Kp : float, sequence of 2 floats or array_like, shape (2, 2)
+        Gain on the position errors (see :func:`gain_matrix`).
+    rate : float, optional
+        Exponent ``n`` of the variable gain ``exp(n t)``; 0 gives a constant gain.
+
+    Returns
+    -------
+    Gain
+    """
     return PD(Kp, 0.0, rate)
 
 
-def D(Kd, rate: float = 0.0) -> Gain:
-    """D-type operator: ``exp(n t) Kd (omega_ref - omega)`` (eq. 8, 10)."""
+def D(Kd: ArrayLike, rate: float = 0.0) -> Gain:
+    """D-type operator: ``exp(n t) Kd (omega_ref - omega)`` (eq. 8, 10).
+
+    Parameters
+    ----------
+    Kd : float, sequence of 2 floats or array_like, shape (2, 2)
+        Gain on the velocity errors (see :func:`gain_matrix`).
+    rate : float, optional
+        Exponent ``n`` of the variable gain ``exp(n t)`` (eq. 10); 0 gives
+        a constant gain (eq. 8).
+
+    Returns
+    -------
+    Gain
+    """
     return PD(0.0, Kd, rate)
 
 
-def PD(Kp, Kd, rate: float = 0.0) -> Gain:
+def PD(Kp: ArrayLike, Kd: ArrayLike, rate: float = 0.0) -> Gain:
     """PD-type operator ``exp(n t) (Kp e + Kd de/dt)`` (eq. 9).
 
-    ``Kp`` and ``Kd`` are numbers, ``[pivot, motor]`` diagonals or 2x2
-    matrices mapping joint errors to ``[tau_pivot, tau_motor]``.
+    Each gain is a number, a ``[pivot, motor]`` diagonal or a 2x2 matrix
+    mapping joint errors to ``[tau_pivot, tau_motor]`` (:func:`gain_matrix`).
+
+    Parameters
+    ----------
+    Kp : float, sequence of 2 floats or array_like, shape (2, 2)
+        Gain on the position errors ``[e1, e2]``.
+    Kd : float, sequence of 2 floats or array_like, shape (2, 2)
+        Gain on the velocity errors ``[e3, e4]``.
+    rate : float, optional
+        Exponent ``n`` of the variable gain ``exp(n t)``; 0 gives a constant gain.
+
+    Returns
+    -------
+    Gain
     """
     return Gain(np.hstack([gain_matrix("Kp", Kp), gain_matrix("Kd", Kd)]), rate)
 

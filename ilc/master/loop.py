@@ -3,9 +3,11 @@
 from __future__ import annotations
 
 import time
+from collections.abc import Callable, Sequence
 from dataclasses import dataclass, field
 
 import numpy as np
+from numpy.typing import ArrayLike
 
 from ..errors import ConfigurationError
 from ..laws.base import LearningLaw
@@ -47,8 +49,22 @@ class DivergenceGuard:
         if not (self.floor >= 0):
             raise ConfigurationError(f"floor must be non-negative, got {self.floor}")
 
-    def check(self, record: TrialRecord, previous_max_errors) -> str | None:
-        """A message when ``record`` shows divergence, else None."""
+    def check(self, record: TrialRecord, previous_max_errors: Sequence[float]) -> str | None:
+        """A message when ``record`` shows divergence, else None.
+
+        Parameters
+        ----------
+        record : TrialRecord
+            The trial just run.
+        previous_max_errors : sequence of float
+            :meth:`max_error` of each earlier trial of the run.
+
+        Returns
+        -------
+        str or None
+            Why the run should stop (non-finite outputs or torques, a torque
+            above ``torque_limit``, or error growth), else None.
+        """
         k = record.trial
         finite = np.isfinite(record.y).all(axis=1) & np.isfinite(record.tau).all(axis=1)
         if not finite.all():
@@ -68,8 +84,17 @@ class DivergenceGuard:
                         f"more than {self.growth:g}x the best earlier trial's {best:.3g})")
         return None
 
-    def max_error(self, record):
-        """Largest |error| of a trial over the watched channels."""
+    def max_error(self, record: TrialRecord) -> float:
+        """Largest |error| of a trial over the watched channels.
+
+        Parameters
+        ----------
+        record : TrialRecord
+
+        Returns
+        -------
+        float
+        """
         return float(np.max(np.abs(record.error[:, list(self.channels)])))
 
 
@@ -103,8 +128,11 @@ class RunResult:
         return len(self.records)
 
 
-def run_ilc(runner: TrialRunner, law: LearningLaw, y_ref, n_trials: int, u0=None,
-            disturbance=None, guard: DivergenceGuard | None = None, progress=None) -> RunResult:
+def run_ilc(runner: TrialRunner, law: LearningLaw, y_ref: ArrayLike, n_trials: int,
+            u0: ArrayLike | None = None,
+            disturbance: ArrayLike | Callable[[int], np.ndarray | None] | None = None,
+            guard: DivergenceGuard | None = None,
+            progress: Callable[[TrialRecord], object] | None = None) -> RunResult:
     """Iterate trials: run, check, update the feedforward.
 
     Parameters
@@ -113,13 +141,16 @@ def run_ilc(runner: TrialRunner, law: LearningLaw, y_ref, n_trials: int, u0=None
     law : LearningLaw
         Its ``feedback`` must be the one the runner applies.
     y_ref : ndarray, shape (N+1, 4)
+        Reference outputs ``[theta1, theta2, omega1, omega2]`` on the node grid.
     n_trials : int
+        Number of trials (fewer when the run stops early).
     u0 : ndarray, shape (N+1, 2), optional
         Feedforward of the first trial (zeros by default).
     disturbance : ndarray (N+1, 2) or callable(trial) -> ndarray, optional
         Disturbance torque; a callable gives a (possibly different) one
         per trial.
     guard : DivergenceGuard, optional
+        Default: ``DivergenceGuard()``.
     progress : callable(record), optional
         Called after each completed trial.
 

@@ -66,8 +66,25 @@ class TrialError(FMUError):
     """An FMU call failed during a trial."""
 
 
-def time_grid(horizon, step):
-    """Node grid ``t_i = i*h``, ``i = 0..N`` with ``N = T/h`` (must be an integer)."""
+def time_grid(horizon: float, step: float) -> np.ndarray:
+    """Node grid ``t_i = i*h``, ``i = 0..N`` with ``N = T/h`` (must be an integer).
+
+    Parameters
+    ----------
+    horizon : float
+        Trial length ``T`` (s).
+    step : float
+        Communication step ``h`` (s).
+
+    Returns
+    -------
+    ndarray, shape (N+1,)
+
+    Raises
+    ------
+    ConfigurationError
+        Unless both are positive and ``T`` is an integer multiple (>= 2) of ``h``.
+    """
     horizon, step = float(horizon), float(step)
     if not (np.isfinite(horizon) and horizon > 0):
         raise ConfigurationError(f"horizon must be positive, got {horizon}")

@@ -16,6 +16,7 @@ from collections.abc import Mapping
 
 import control
 import numpy as np
+from numpy.typing import ArrayLike
 
 from ..errors import ConfigurationError
 from .vocabulary import N_STATES, PARAMETER_NAMES, STATE_NAMES, TABLE1, Actuation
@@ -60,14 +61,30 @@ def plant_parameters(params: Mapping[str, float] | None = None) -> dict[str, flo
 
 
 def derived_constants(params: Mapping[str, float] | None = None) -> tuple[float, float, float]:
-    """Total pendulum inertia ``I``, gravity moment ``mgl`` and wheel inertia ``i2``."""
+    """Total pendulum inertia ``I``, gravity moment ``mgl`` and wheel inertia ``i2``.
+
+    Parameters
+    ----------
+    params : mapping, optional
+        Physical parameters (see :func:`plant_parameters`; missing ones:
+        Table 1's values).
+
+    Returns
+    -------
+    inertia : float
+        ``I = m1 l1^2 + m2 l2^2 + i1`` (kg m^2).
+    mgl : float
+        ``(m1 l1 + m2 l2) g`` (N m).
+    i2 : float
+        Wheel inertia (kg m^2).
+    """
     p = plant_parameters(params)
     inertia = p["m1"] * p["l1"] ** 2 + p["m2"] * p["l2"] ** 2 + p["i1"]
     mgl = (p["m1"] * p["l1"] + p["m2"] * p["l2"]) * p["g"]
     return inertia, mgl, p["i2"]
 
 
-def rhs(x, u, params: Mapping[str, float] | None = None,
+def rhs(x: ArrayLike, u: ArrayLike, params: Mapping[str, float] | None = None,
         actuation: Actuation | str = Actuation.FULL) -> np.ndarray:
     """State derivative of the corrected eq. 15.
 
@@ -80,10 +97,12 @@ def rhs(x, u, params: Mapping[str, float] | None = None,
     params : mapping, optional
         See :func:`plant_parameters`.
     actuation : Actuation or str
+        Which torques ``u`` holds (``FULL``: both, ``MOTOR``: ``tau_motor``).
 
     Returns
     -------
     ndarray, shape (4,)
+        ``[omega1, omega2, theta1'', theta2'']``.
     """
     act = Actuation.parse(actuation)
     inertia, mgl, i2 = derived_constants(params)
@@ -104,6 +123,13 @@ def input_to_acceleration(params: Mapping[str, float] | None = None,
 
     The first Markov parameter of the map from the actuated torques to
     ``[omega1, omega2]`` (relative degree one): the lower half of ``B``.
+
+    Parameters
+    ----------
+    params : mapping, optional
+        Physical parameters (see :func:`plant_parameters`).
+    actuation : Actuation or str
+        Which torques are the inputs (the columns of the result).
 
     Returns
     -------
@@ -143,8 +169,19 @@ def jacobian(params: Mapping[str, float] | None = None, x=None,
     return A, B
 
 
-def output_matrix(outputs="states") -> np.ndarray:
-    """Output matrix: a name from :data:`OUTPUT_MATRICES` or an array (p, 4)."""
+def output_matrix(outputs: str | ArrayLike = "states") -> np.ndarray:
+    """Output matrix ``C`` over the states ``[theta1, theta2, omega1, omega2]``.
+
+    Parameters
+    ----------
+    outputs : {"states", "positions", "velocities"} or array_like, shape (p, 4)
+        A name from :data:`OUTPUT_MATRICES` or the matrix itself.
+
+    Returns
+    -------
+    ndarray, shape (p, 4)
+        A copy (a named matrix) or the given matrix as floats.
+    """
     if isinstance(outputs, str):
         if outputs not in OUTPUT_MATRICES:
             raise ConfigurationError(f"outputs must be one of {sorted(OUTPUT_MATRICES)} "
@@ -204,6 +241,16 @@ def pendulum_model(params: Mapping[str, float] | None = None) -> tuple[np.ndarra
 
     The ``theta1, omega1`` block of the upright linearisation with the motor
     as the only input (the wheel angle and speed do not act on the pendulum).
+
+    Parameters
+    ----------
+    params : mapping, optional
+        Physical parameters (see :func:`plant_parameters`).
+
+    Returns
+    -------
+    A : ndarray, shape (2, 2)
+    B : ndarray, shape (2, 1)
     """
     A, B = jacobian(params, actuation=Actuation.MOTOR)
     idx = [0, 2]

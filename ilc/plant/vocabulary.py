@@ -13,10 +13,11 @@ and the torque/error position of each of its feedback gains.
 from __future__ import annotations
 
 import enum
+import tomllib
 from pathlib import Path
 
 import numpy as np
-import tomllib
+from numpy.typing import ArrayLike
 
 from ..errors import ConfigurationError
 
@@ -136,8 +137,26 @@ class Actuation(enum.Enum):
         """Error channels that count: all four, or the pendulum's with the wheel free."""
         return tuple(range(N_STATES)) if self is Actuation.FULL else (0, 2)
 
-    def check_gain(self, name: str, K) -> np.ndarray:
-        """``K`` (rows = torques) unchanged; an error if an unactuated torque's row is non-zero."""
+    def check_gain(self, name: str, K: ArrayLike) -> np.ndarray:
+        """``K`` (rows = torques) unchanged; an error if an unactuated torque's row is non-zero.
+
+        Parameters
+        ----------
+        name : str
+            Name of the gain in the error message (e.g. ``"law.Kd"``).
+        K : array_like, shape (2, k)
+            Gain with one row per torque of ``INPUT_NAMES``.
+
+        Returns
+        -------
+        ndarray, shape (2, k)
+            ``K`` as a float array.
+
+        Raises
+        ------
+        ConfigurationError
+            If a row of an unactuated torque has a non-zero entry.
+        """
         K = np.asarray(K, dtype=float)
         for j in range(N_INPUTS):
             if j not in self.channels and np.any(K[j]):

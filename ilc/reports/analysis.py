@@ -10,24 +10,55 @@ Every number in the report, tables and prose, is formatted from the result.
 from __future__ import annotations
 
 import json
+from collections.abc import Callable
 from pathlib import Path
-from typing import TYPE_CHECKING
 
 import numpy as np
 
+from ..experiment.config import Experiment
 from ..plant.vocabulary import STATE_NAMES, Actuation
+from .analysis_study import AnalysisResult, LawEntry, Linearization, compute
 from .render import Document, fmt, fmt_poles, pyplot
 
-if TYPE_CHECKING:   # the study imports this module to render its result
-    from .analysis_study import AnalysisResult, LawEntry, Linearization
-
-__all__ = ["write_report", "FIGURES"]
+__all__ = ["analyze", "write_report", "FIGURES"]
 
 #: the figures of the report: key -> file name
 FIGURES = {"frequency": "frequency_condition.png", "sampled": "sampled_loop.png",
            "runs": "error_vs_trial.png"}
 # a trial loop whose largest pole real part is below this is "marginal", not unstable
 MARGINAL_POLE = 1e-2
+
+
+def analyze(experiments: list[Experiment] | None = None, out="out/analyze", run: bool = True,
+            trials: int | None = None, horizon: float | None = None,
+            step: float | None = None, progress: Callable[[str], None] | None = None,
+            fmu=None) -> AnalysisResult:
+    """Compute the analysis (:func:`~ilc.reports.analysis_study.compute`) and write the report.
+
+    Parameters
+    ----------
+    experiments : list of Experiment, optional
+        Default: :func:`~ilc.reports.analysis_study.default_experiments` and the
+        paper's gains on the motor alone (conditions only).
+    out : str or Path
+        Folder of ``report.md``, ``report.html``, the figures and ``analysis.json``.
+    run : bool
+        Run the experiments through the master (section 6).
+    trials, horizon, step : int, float, float, optional
+        Overrides for the experiments.
+    progress : callable(str), optional
+        Progress messages.
+    fmu : str or Path, optional
+        Plant FMU for the linearisation (default: the built one).
+
+    Returns
+    -------
+    AnalysisResult
+    """
+    result = compute(experiments, run=run, trials=trials, horizon=horizon, step=step,
+                     progress=progress, fmu=fmu)
+    write_report(result, out)
+    return result
 
 
 def write_report(result: AnalysisResult, out) -> Path:

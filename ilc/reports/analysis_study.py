@@ -1,6 +1,6 @@
 """The linear convergence analysis of ``ilc analyze``: computation only.
 
-:func:`analyze` linearises the plant FMU, evaluates every convergence
+:func:`compute` linearises the plant FMU, evaluates every convergence
 condition of :mod:`ilc.analysis` for each experiment's law, runs the
 experiments through the master and compares the measured per-trial
 contraction with the predictions.  The numbers come back as an
@@ -23,7 +23,6 @@ import math
 import time
 from collections.abc import Callable
 from dataclasses import dataclass
-from pathlib import Path
 
 import control
 import numpy as np
@@ -48,12 +47,11 @@ from ..fmi.linearize import compare_jacobians
 from ..laws import PD, D, Gain, LearningLaw, LiftedParts, QFilter, TrialRecord
 from ..plant.model import input_to_acceleration, plant_parameters, upright_model
 from ..plant.vocabulary import PLANT, Actuation
-from .analysis import write_report
 
 __all__ = ["Linearization", "SampledLoop", "LiftedNorms", "FrequencyCondition",
            "LawConditions", "ImplementedMap", "Prediction", "LawEntry", "AnalysisResult",
            "default_experiments", "plant_table1", "linearization", "law_conditions",
-           "predictions", "analyze", "NORM_OPTIMAL_LANCZOS_STEPS", "LANCZOS_STEPS",
+           "predictions", "compute", "NORM_OPTIMAL_LANCZOS_STEPS", "LANCZOS_STEPS",
            "OFF_TOLERANCE"]
 
 #: Lanczos steps for the 2-norm of a law's per-trial map
@@ -759,19 +757,17 @@ def _flags(measured, predicted, z_measured, bound, tol=OFF_TOLERANCE) -> list[st
 
 
 # ------------------------------------------------------------------ driver
-def analyze(experiments: list[Experiment] | None = None, out="out/analyze", run: bool = True,
+def compute(experiments: list[Experiment] | None = None, run: bool = True,
             trials: int | None = None, horizon: float | None = None,
             step: float | None = None, progress: Callable[[str], None] | None = None,
             fmu=None) -> AnalysisResult:
-    """Compute the whole analysis and write the report into ``out``.
+    """Compute the whole analysis (:func:`ilc.reports.analysis.analyze` also writes it).
 
     Parameters
     ----------
     experiments : list of Experiment, optional
         Default :func:`default_experiments` (and the paper's gains on the
         motor alone, conditions only).
-    out : str or Path
-        Folder of ``report.md``, ``report.html``, the figures and ``analysis.json``.
     run : bool
         Run the experiments through the master (section 6).
     trials, horizon, step : optional
@@ -806,9 +802,7 @@ def analyze(experiments: list[Experiment] | None = None, out="out/analyze", run:
     laws = [_analyze_problem(key, problem, run, timings, say) for key, problem in problems]
     if paper_motor:
         laws += _paper_gains_on_motor(problems[0][1], timings, say)
-    result = AnalysisResult(parameters=params, linearization=lin, laws=laws, timings=timings)
-    write_report(result, Path(out))
-    return result
+    return AnalysisResult(parameters=params, linearization=lin, laws=laws, timings=timings)
 
 
 def _analyze_problem(key: str, problem: Problem, run: bool, timings: dict[str, float],

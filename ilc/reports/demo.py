@@ -29,7 +29,7 @@ def run_demo(out, trials: int = 3, horizon: float = 3.0, step: float = 1e-3) -> 
     exp = paper_experiment("d-type", trials=trials, horizon=horizon, step=step)
     res = run_experiment(exp, progress=trial_printer("demo", trials))
     lines = [f"trial {m.trial}: " + "  ".join(f"{n} {v:.3e}" for n, v in
-                                              zip(ERROR_NAMES, m.max_abs_error))
+                                              zip(ERROR_NAMES, m.max_abs_error, strict=True))
              for m in res.metrics]
     if res.run.stopped:
         lines.append(f"stopped: {res.run.stopped}")

@@ -55,7 +55,7 @@ def scenario_figures(result: ExperimentResult, out, prefix: str, title: str,
 
     for kind, cols, i in (("positions", (0, 1), 0), ("velocities", (2, 3), 1)):
         fig, axes = plt.subplots(2, 1, figsize=(7, 5.2), sharex=True)
-        for ax, c in zip(axes, cols):
+        for ax, c in zip(axes, cols, strict=True):
             label = STATE_NAMES[c]
             ax.plot(last.t, last.y_ref[:, c], "r--", lw=1.6, label=f"{label} reference")
             ax.plot(last.t, last.y[:, c], "b", lw=0.9, label=f"{label}, trial {k}")

@@ -14,6 +14,7 @@ import base64
 import html
 import math
 import re
+from collections.abc import Iterable, Sequence
 from dataclasses import dataclass, field
 from pathlib import Path
 
@@ -22,11 +23,22 @@ import numpy as np
 __all__ = ["fmt", "fmt_poles", "Document", "pyplot"]
 
 
-def fmt(v, digits: int = 3) -> str:
+def fmt(v: object, digits: int = 3) -> str:
     """A number for a report: ``digits`` significant digits (``g`` format).
 
     None prints as ``-``, strings unchanged, booleans as yes/no, non-finite
     values as ``inf``/``nan``.
+
+    Parameters
+    ----------
+    v : float, int, bool, str or None
+        The value (numpy scalars too).
+    digits : int, optional
+        Significant digits of a float; integers are printed in full.
+
+    Returns
+    -------
+    str
     """
     if v is None:
         return "-"
@@ -47,10 +59,11 @@ def fmt_poles(poles, digits: int = 4) -> str:
     pairs = [[float(np.real(p)), float(np.imag(p))] if not isinstance(p, (list, tuple))
              else [float(p[0]), float(p[1])] for p in poles]
     out = []
-    for re, im in pairs:
-        if im < 0 and [re, -im] in pairs:
+    for real, im in pairs:
+        if im < 0 and [real, -im] in pairs:
             continue
-        out.append(fmt(re, digits) if im == 0 else f"{fmt(re, digits)} ± {fmt(abs(im), digits)}j")
+        out.append(fmt(real, digits) if im == 0
+                   else f"{fmt(real, digits)} ± {fmt(abs(im), digits)}j")
     return ", ".join(out)
 
 
@@ -94,35 +107,112 @@ class Document:
         self.blocks: list[_Block] = []
 
     def heading(self, text: str, level: int = 2) -> Document:
+        """A section heading.
+
+        Parameters
+        ----------
+        text : str
+        level : int, optional
+            Heading level (1 is the title's).
+
+        Returns
+        -------
+        Document
+            This document (calls chain).
+        """
         self.blocks.append(_Block("heading", text, level))
         return self
 
     def paragraph(self, text: str) -> Document:
-        """One paragraph (inline Markdown: ``code``, **bold**)."""
+        """One paragraph.
+
+        Parameters
+        ----------
+        text : str
+            Inline Markdown (``code``, **bold**).
+
+        Returns
+        -------
+        Document
+            This document (calls chain).
+        """
         self.blocks.append(_Block("paragraph", text))
         return self
 
-    def table(self, header, rows, caption: str | None = None) -> Document:
-        """A table; cells are formatted with :func:`fmt` unless already strings."""
+    def table(self, header: Sequence[str], rows: Iterable[Sequence[object]],
+              caption: str | None = None) -> Document:
+        """A table; cells are formatted with :func:`fmt` unless already strings.
+
+        Parameters
+        ----------
+        header : sequence of str
+            Column titles.
+        rows : iterable of sequences
+            One sequence of cells per row.
+        caption : str, optional
+            Printed above the table.
+
+        Returns
+        -------
+        Document
+            This document (calls chain).
+        """
         self.blocks.append(_Block("table", caption or "", header=list(header),
                                   rows=[[fmt(c) for c in r] for r in rows]))
         return self
 
     def code(self, text: str) -> Document:
+        """A preformatted code block.
+
+        Parameters
+        ----------
+        text : str
+
+        Returns
+        -------
+        Document
+            This document (calls chain).
+        """
         self.blocks.append(_Block("code", text))
         return self
 
     def figure(self, name: str, caption: str) -> Document:
-        """A PNG in the output folder, by file name."""
+        """A PNG in the output folder, by file name.
+
+        Parameters
+        ----------
+        name : str
+            File name of the PNG, relative to the folder given to :meth:`write`.
+        caption : str
+            Caption (and alternative text).
+
+        Returns
+        -------
+        Document
+            This document (calls chain).
+        """
         self.blocks.append(_Block("figure", caption, items=[name]))
         return self
 
-    def bullets(self, items) -> Document:
+    def bullets(self, items: Iterable[str]) -> Document:
+        """A bullet list.
+
+        Parameters
+        ----------
+        items : iterable of str
+            One entry per bullet (inline Markdown).
+
+        Returns
+        -------
+        Document
+            This document (calls chain).
+        """
         self.blocks.append(_Block("bullets", items=list(items)))
         return self
 
     # ----------------------------------------------------------- rendering
     def markdown(self) -> str:
+        """The document as Markdown (figures linked by file name)."""
         out = [f"# {self.title}", ""]
         for b in self.blocks:
             if b.kind == "heading":
@@ -146,6 +236,17 @@ class Document:
         return "\n".join(out)
 
     def html(self, folder: Path) -> str:
+        """The document as one HTML page (figures embedded).
+
+        Parameters
+        ----------
+        folder : Path
+            The folder holding the figures' PNG files.
+
+        Returns
+        -------
+        str
+        """
         esc = html.escape
         body = [f"<h1>{esc(self.title)}</h1>"]
         for b in self.blocks:

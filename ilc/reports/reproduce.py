@@ -27,8 +27,12 @@ from ..errors import ConfigurationError
 from ..experiment.config import Experiment
 from ..experiment.design import single_motor_poles
 from ..experiment.run import ExperimentResult, run_experiment, verify_feedforward
-from ..experiment.scenarios import (PAPER_SCENARIOS, PAPER_TABLE2, paper_experiment,
-                                    single_motor_experiment)
+from ..experiment.scenarios import (
+    PAPER_SCENARIOS,
+    PAPER_TABLE2,
+    paper_experiment,
+    single_motor_experiment,
+)
 from ..plant.model import upright_model
 from ..plant.vocabulary import ERROR_NAMES
 from .figures import scenario_figures
@@ -214,7 +218,7 @@ def _document(rep: Reproduction, keys, loops, sections, trials) -> Document:
         "Iterative learning control of the inertia wheel inverted pendulum, the paper's "
         "three closed-loop laws run as a C-source FMI 2.0 FMU stepped by fmpy (ILC master "
         "in Python). Fully actuated reading (the paper's): tau_pivot and tau_motor are both "
-        f"actuated by the 2x2 gains. The current-cycle term of {keys[0]} has a pole at "
+        f"actuated by the 2x2 gains. The current-cycle loop of {keys[0]} has its fastest pole at "
         f"{fmt(pole)} rad/s; sampled, it would need a step below {fmt(h_crit)} s, so it runs "
         "continuously inside the ClosedLoop FMU. That is an idealisation: no motor drive "
         "closes a loop that fast. The input stored for the next trial is the applied torque "
