@@ -101,7 +101,7 @@ class HalfStep(LearningLaw):
         self.feedback, self.fraction = feedback, fraction
 
     @classmethod
-    def validate_options(cls, options, channels):
+    def validate_options(cls, options, actuation):
         if not 0 < options["fraction"] <= 1:
             raise ConfigurationError(f"law.fraction must be in (0, 1], got {options['fraction']}")
 

@@ -6,16 +6,15 @@ import json
 import sys
 from pathlib import Path
 
-import numpy as np
-
 from ..errors import EXIT_STOPPED, ConfigurationError
 from ..experiment.config import Experiment, load_experiment
 from ..experiment.run import run_experiment
 from ..experiment.scenarios import scenario
 from ..fmi.build import build_fmus
-from ..plant.vocabulary import ERROR_NAMES, MODEL_NAMES
+from ..plant.vocabulary import MODEL_NAMES
 from ..reports.analysis import analyze
 from ..reports.demo import run_demo
+from ..reports.progress import trial_printer
 from ..reports.reproduce import reproduce
 from ..reports.traces import save_traces
 
@@ -86,13 +85,7 @@ def cmd_run(args) -> int:
     out.mkdir(parents=True, exist_ok=True)
     (out / "config.json").write_text(json.dumps(exp.to_dict(), indent=2))
 
-    def progress(rec):
-        if not args.quiet:
-            m = np.max(np.abs(rec.error), axis=0)
-            print(f"[{exp.name}] trial {rec.trial}/{exp.trials}  "
-                  + "  ".join(f"{n} {v:.3e}" for n, v in zip(ERROR_NAMES, m, strict=True)),
-                  flush=True)
-
+    progress = None if args.quiet else trial_printer(exp.name, exp.trials)
     res = run_experiment(problem, progress=progress)
     save_traces(out / f"traces.{args.format}", res.records, args.format)
     (out / "metrics.json").write_text(json.dumps(res.to_json(), indent=2))

@@ -134,7 +134,7 @@ class LawConfig:
         elif self.feedback == "lqr" and actuation is not Actuation.MOTOR:
             raise ConfigurationError("law.feedback: 'lqr' is the single-motor stabiliser; "
                                      "use 'pd' for the fully actuated reading")
-        cls.validate_options(self.options, actuation.channels)
+        cls.validate_options(self.options, actuation)
 
     def q_filter(self) -> QFilter | None:
         """The Q-filter, or None."""

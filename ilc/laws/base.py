@@ -22,6 +22,7 @@ import numpy as np
 
 from ..analysis.lifted import TrialModel
 from ..errors import ConfigurationError
+from ..plant.vocabulary import Actuation
 from .operators import Gain, QFilter
 from .record import TrialRecord
 
@@ -108,8 +109,22 @@ class LearningLaw:
     name = "law"
 
     @classmethod
-    def validate_options(cls, options: dict[str, Any], channels: tuple[int, ...]) -> None:
-        """Check the law's options (``channels``: the actuated torques); raise naming the key."""
+    def validate_options(cls, options: dict[str, Any], actuation: Actuation) -> None:
+        """Check the law's options for a reading; raise naming the key.
+
+        Parameters
+        ----------
+        options : dict
+            The law's options, completed with the defaults of :attr:`options`.
+        actuation : Actuation
+            Which torques are actuated (a gain on another torque is an error:
+            :meth:`Actuation.check_gain`).
+
+        Raises
+        ------
+        ConfigurationError
+            Naming the bad ``law.KEY``.
+        """
 
     @classmethod
     def from_problem(cls, problem: ProblemView) -> LearningLaw:

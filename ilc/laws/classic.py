@@ -23,6 +23,7 @@ from typing import Any
 import numpy as np
 
 from ..errors import ConfigurationError
+from ..plant.vocabulary import Actuation
 from ..validate import number
 from .base import LearningLaw, LiftedParts, register_law
 from .operators import PD, Gain, QFilter, gain_matrix, shifted
@@ -47,14 +48,11 @@ def _check_gain(name: str, value, allow_none=False) -> Gain | None:
     return value
 
 
-def _validate_learning(options: dict[str, Any], channels, keys=("learn_Kp", "learn_Kd")):
-    """The learning-gain options: shapes, pivot rows of a single motor, not all zero."""
-    gains = [gain_matrix(f"law.{k}", options[k]) for k in keys]
-    for k, G in zip(keys, gains, strict=True):
-        for j in range(G.shape[0]):
-            if j not in channels and np.any(G[j]):
-                raise ConfigurationError(f"law.{k}: the single-motor pendulum has no pivot "
-                                         f"actuator, the pivot row of the gain must be zero")
+def _validate_learning(options: dict[str, Any], actuation: Actuation,
+                       keys=("learn_Kp", "learn_Kd")):
+    """The learning-gain options: shapes, no row on an unactuated torque, not all zero."""
+    gains = [actuation.check_gain(f"law.{k}", gain_matrix(f"law.{k}", options[k]))
+             for k in keys]
     if not any(np.any(G) for G in gains):
         raise ConfigurationError(f"law.{', law.'.join(keys)}: the learning gains are all zero")
     if "learn_rate" in options:
@@ -98,8 +96,8 @@ class PreviousCycle(LearningLaw):
         self.feedback = _check_gain("stabilizer", stabilizer, allow_none=True)
 
     @classmethod
-    def validate_options(cls, options, channels):
-        _validate_learning(options, channels)
+    def validate_options(cls, options, actuation):
+        _validate_learning(options, actuation)
 
     @classmethod
     def from_problem(cls, problem):
@@ -202,8 +200,8 @@ class Combined(LearningLaw):
         self.q_filter = q_filter
 
     @classmethod
-    def validate_options(cls, options, channels):
-        _validate_learning(options, channels)
+    def validate_options(cls, options, actuation):
+        _validate_learning(options, actuation)
 
     @classmethod
     def from_problem(cls, problem):
@@ -263,8 +261,8 @@ class PaperSteps(LearningLaw):
         self._e_prev = None
 
     @classmethod
-    def validate_options(cls, options, channels):
-        _validate_learning(options, channels)
+    def validate_options(cls, options, actuation):
+        _validate_learning(options, actuation)
 
     @classmethod
     def from_problem(cls, problem):

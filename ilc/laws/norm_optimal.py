@@ -151,7 +151,8 @@ class NormOptimal(LearningLaw):
         self.cg_iterations = []
 
     @classmethod
-    def validate_options(cls, options, channels):
+    def validate_options(cls, options, actuation):
+        channels = actuation.channels
         weights("law.q", options["q"], N_STATES)
         weights("law.r", options["r"], len(channels), positive=True)
         if options["torque_limits"] is not None:
