@@ -22,7 +22,7 @@ from .scenarios import (
     scenario,
     single_motor_experiment,
 )
-from .signals import Disturbance, reference
+from .signals import reference
 
 __all__ = ["Experiment", "LawConfig", "ReferenceConfig", "DisturbanceConfig",
            "load_experiment", "CONFIGURATIONS", "Problem", "resolve", "ExperimentResult",
@@ -30,4 +30,4 @@ __all__ = ["Experiment", "LawConfig", "ReferenceConfig", "DisturbanceConfig",
            "trial_metrics", "error_history", "summary", "scenario", "paper_experiment",
            "single_motor_experiment", "SCENARIOS", "PAPER_SCENARIOS", "PAPER_TABLE2",
            "SINGLE_MOTOR", "feedback_gain", "single_motor_lqr", "single_motor_poles",
-           "Disturbance", "reference"]
+           "reference"]

@@ -76,7 +76,7 @@ from ..validate import choice, number
 from .design import feedback_gain
 from .law_config import FEEDBACK_KINDS, LawConfig
 from .problem import Problem, frozen_array
-from .signals import Disturbance, reference
+from .signals import pivot_sine, reference
 
 __all__ = ["LawConfig", "ReferenceConfig", "DisturbanceConfig", "Experiment",
            "load_experiment", "resolve", "CONFIGURATIONS", "FEEDBACK_KINDS", "REFERENCE_KINDS",
@@ -99,7 +99,7 @@ def _from_dict(cls, data, prefix):
     return cls(**data)
 
 
-@dataclass
+@dataclass(frozen=True)
 class ReferenceConfig:
     """Reference trajectory.
 
@@ -126,7 +126,7 @@ class ReferenceConfig:
         number("reference.frequency", self.frequency, positive=True)
 
 
-@dataclass
+@dataclass(frozen=True)
 class DisturbanceConfig:
     """Disturbance torque on ``tau_pivot``: ``amplitude sin(frequency t + phase)``.
 
@@ -162,6 +162,28 @@ class DisturbanceConfig:
         number("disturbance.phase", self.phase)
         number("disturbance.variation", self.variation, nonneg=True)
         number("disturbance.seed", self.seed, nonneg=True, integer=True)
+
+    def signal(self, t, trial: int = 1) -> np.ndarray | None:
+        """The torque of trial ``trial`` on the grid ``t``.
+
+        Parameters
+        ----------
+        t : array_like, shape (N+1,)
+        trial : int
+            Trial index (counted from 1): the ``varying`` draws depend on it.
+
+        Returns
+        -------
+        ndarray, shape (N+1, 2), or None
+            None when ``kind`` is ``"none"``.
+        """
+        if self.kind == "none":
+            return None
+        if self.kind == "repeating":
+            return pivot_sine(t, self.amplitude, self.frequency, self.phase)
+        rng = np.random.default_rng([self.seed, trial])
+        amp = self.amplitude * (1.0 + self.variation * rng.standard_normal())
+        return pivot_sine(t, amp, self.frequency, self.phase + rng.uniform(0, 2 * np.pi))
 
 
 _TABLES = {"law": LawConfig, "reference": ReferenceConfig, "disturbance": DisturbanceConfig}
@@ -431,10 +453,6 @@ def resolve(exp: Experiment) -> Problem:
     ref = exp.reference
     y_ref = reference(ref.kind, t, design, ref.amplitude, ref.frequency)
     x0 = y_ref[0] if exp.x0 is None else exp.x0
-    d = exp.disturbance
     return Problem(experiment=copy.deepcopy(exp), actuation=act, t=frozen_array(t), design=design,
                    fmu_parameters=fmu_params, fmu_path=path, reference=frozen_array(y_ref),
-                   x0=frozen_array(x0),
-                   disturbance=Disturbance(d.kind, float(d.amplitude), float(d.frequency),
-                                           float(d.phase), float(d.variation), int(d.seed)),
-                   feedback=feedback)
+                   x0=frozen_array(x0), disturbance=exp.disturbance, feedback=feedback)

@@ -21,7 +21,6 @@ from ..laws.operators import Gain
 from ..master.loop import DivergenceGuard
 from ..plant.model import upright_model
 from ..plant.vocabulary import Actuation
-from .signals import Disturbance
 
 __all__ = ["Problem", "frozen_array"]
 
@@ -65,7 +64,8 @@ class Problem:
         ``[theta1, theta2, omega1, omega2]`` reference (and its derivatives).
     x0 : ndarray, shape (4,)
         Initial state of every trial.
-    disturbance : Disturbance
+    disturbance : DisturbanceConfig
+        The experiment's (frozen) disturbance; :meth:`disturbance_signal` samples it.
     feedback : Gain or None
         The designed current-cycle feedback.
     """
@@ -78,7 +78,7 @@ class Problem:
     fmu_path: str
     reference: np.ndarray
     x0: np.ndarray
-    disturbance: Disturbance
+    disturbance: Any           # DisturbanceConfig (frozen): its signal(t, trial)
     feedback: Gain | None
 
     # --------------------------------------------------------------- views

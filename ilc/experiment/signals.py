@@ -2,8 +2,6 @@
 
 from __future__ import annotations
 
-from dataclasses import dataclass
-
 import numpy as np
 from numpy.typing import ArrayLike
 from scipy.integrate import cumulative_trapezoid
@@ -11,7 +9,7 @@ from scipy.integrate import cumulative_trapezoid
 from ..plant.model import derived_constants
 from ..plant.vocabulary import N_INPUTS
 
-__all__ = ["reference", "free_wheel", "Disturbance"]
+__all__ = ["reference", "free_wheel", "pivot_sine"]
 
 
 def reference(kind: str, t: ArrayLike, design: dict, amplitude: float = 0.2,
@@ -60,34 +58,24 @@ def free_wheel(t, th1, om1, design: dict) -> tuple[np.ndarray, np.ndarray]:
     return th2, om2
 
 
-@dataclass(frozen=True)
-class Disturbance:
-    """Disturbance torque on ``tau_pivot``: ``amplitude sin(frequency t + phase)``.
+def pivot_sine(t, amplitude: float, frequency: float, phase: float) -> np.ndarray:
+    """Torque samples ``(N+1, 2)``: ``amplitude sin(frequency t + phase)`` on ``tau_pivot``.
 
-    ``kind`` ``"none"``: no disturbance; ``"repeating"``: the same every
-    trial; ``"varying"``: amplitude scaled by ``1 + variation N(0, 1)`` and
-    a uniform phase drawn per trial from ``seed`` (reproducible).
+    Parameters
+    ----------
+    t : array_like, shape (N+1,)
+    amplitude : float
+        N m.
+    frequency : float
+        rad/s.
+    phase : float
+        rad.
+
+    Returns
+    -------
+    ndarray, shape (N+1, 2)
     """
-
-    kind: str = "none"
-    amplitude: float = 0.05
-    frequency: float = 5.0
-    phase: float = 0.0
-    variation: float = 0.2
-    seed: int = 0
-
-    def _signal(self, t, amplitude, phase):
-        out = np.zeros((t.size, N_INPUTS))
-        out[:, 0] = amplitude * np.sin(self.frequency * t + phase)
-        return out
-
-    def signal(self, t, trial: int = 1) -> np.ndarray | None:
-        """The torque ``(N+1, 2)`` of trial ``trial`` on the grid ``t`` (None without one)."""
-        t = np.asarray(t, dtype=float)
-        if self.kind == "none":
-            return None
-        if self.kind == "repeating":
-            return self._signal(t, self.amplitude, self.phase)
-        rng = np.random.default_rng([self.seed, trial])
-        amp = self.amplitude * (1.0 + self.variation * rng.standard_normal())
-        return self._signal(t, amp, self.phase + rng.uniform(0, 2 * np.pi))
+    t = np.asarray(t, dtype=float)
+    out = np.zeros((t.size, N_INPUTS))
+    out[:, 0] = amplitude * np.sin(frequency * t + phase)
+    return out
