@@ -139,7 +139,7 @@ def _add_analyze(sub):
 
 def build_parser() -> argparse.ArgumentParser:
     """The ``ilc`` argument parser with every sub-command."""
-    parser = _Parser(prog="ilc", description=__doc__.splitlines()[0])
+    parser = _Parser(prog="ilc", description=__doc__.splitlines()[0].split(": ", 1)[1])
     parser.add_argument("--debug", action="store_true",
                         help="print the full traceback of an error")
     sub = parser.add_subparsers(dest="command", metavar="COMMAND", parser_class=_Parser)
