@@ -21,6 +21,7 @@ problem, scenarios, runs), :mod:`ilc.reports` (renderer, reproduction,
 analysis report) and :mod:`ilc.cli`.
 """
 
+from .batch import Plan, load_plan, run_batch
 from .errors import BuildError, ConfigurationError, FMUError, ILCError, SolverError
 from .experiment import (
     Experiment,
@@ -54,10 +55,10 @@ from .laws import (
 )
 from .master import TrialRunner, run_ilc
 from .plant import Actuation, upright_model
+from .version import __version__
 
-__version__ = "0.1.0"
-
-__all__ = ["Experiment", "LawConfig", "Problem", "ExperimentResult", "TrialMetrics",
+__all__ = ["Plan", "load_plan", "run_batch", "Experiment", "LawConfig", "Problem",
+           "ExperimentResult", "TrialMetrics",
            "load_experiment", "scenario", "SCENARIOS", "run_experiment", "Actuation",
            "upright_model", "TrialRunner", "run_ilc", "TrialRecord", "Gain", "P", "D", "PD",
            "QFilter", "LearningLaw", "LiftedParts", "LAWS", "register_law", "law_class",

@@ -11,7 +11,7 @@ import inspect
 import pytest
 
 PACKAGES = ["ilc", "ilc.plant", "ilc.fmi", "ilc.analysis", "ilc.laws", "ilc.master",
-            "ilc.experiment", "ilc.reports", "ilc.cli"]
+            "ilc.experiment", "ilc.reports", "ilc.batch", "ilc.cli"]
 
 
 def _public():

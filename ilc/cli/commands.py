@@ -6,6 +6,8 @@ import json
 import sys
 from pathlib import Path
 
+from ..batch.coordinator import run_batch
+from ..batch.store import Store
 from ..errors import EXIT_STOPPED, ConfigurationError
 from ..experiment.config import Experiment, load_experiment
 from ..experiment.run import run_experiment
@@ -18,7 +20,7 @@ from ..reports.progress import trial_printer
 from ..reports.reproduce import reproduce
 from ..reports.traces import save_traces
 
-__all__ = ["cmd_build_fmu", "cmd_demo", "cmd_run", "cmd_reproduce", "cmd_analyze",
+__all__ = ["cmd_build_fmu", "cmd_demo", "cmd_run", "cmd_reproduce", "cmd_analyze", "cmd_batch",
            "experiment_from_args"]
 
 LAW_OPTIONS = {"law": "type", "feedback": "feedback", "Kp": "Kp", "Kd": "Kd", "rate": "rate",
@@ -108,6 +110,42 @@ def cmd_reproduce(args) -> int:
                     extras=args.extras)
     stopped = rep.summary["stopped"]
     return EXIT_STOPPED if any(k in stopped for k in ("d-type", "pd-type", "exp-d-type")) else 0
+
+
+def cmd_batch(args) -> int:
+    """Run a plan of experiments, or report on a batch folder.
+
+    'ilc batch PLAN.toml' expands the plan (grid and random samples), skips
+    the experiments already in OUT/results.sqlite and runs the rest on Dask
+    workers (a local cluster, or --scheduler), storing each as it finishes;
+    then writes OUT/report.md and report.html. 'ilc batch status DIR' prints
+    the counts; 'ilc batch export DIR --format csv|parquet' writes tables.
+    """
+    if args.target in ("status", "export"):
+        if not args.folder:
+            raise ConfigurationError(f"ilc batch {args.target} needs the batch folder")
+        path = Path(args.folder) / "results.sqlite"
+        if not path.is_file():
+            raise ConfigurationError(f"no batch results in {args.folder} (no results.sqlite)")
+        with Store(path, readonly=True) as store:
+            if args.target == "export":
+                for f in store.export(args.folder, args.format):
+                    print(f)
+                return 0
+            counts = store.counts()
+            planned = store.planned_count()
+            done = sum(counts.values())
+            print(", ".join(f"{k} {v}" for k, v in counts.items())
+                  + f", pending {max(planned - done, 0)} (of {planned} planned)")
+        return 0
+    if args.folder:
+        raise ConfigurationError(f"unexpected argument {args.folder!r} after the plan")
+    store = run_batch(args.target, out=args.out, workers=args.workers,
+                      scheduler=args.scheduler, traces=args.traces, quiet=args.quiet,
+                      time_limit=args.time_limit)
+    store.close()
+    print(f"wrote {Path(args.out) / 'report.md'}")
+    return 0
 
 
 def cmd_analyze(args) -> int:

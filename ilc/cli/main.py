@@ -13,6 +13,7 @@ import json
 import sys
 from collections.abc import Sequence
 
+from ..batch.store import EXPORT_FORMATS
 from ..errors import EXIT_CODES, ConfigurationError, ILCError
 from ..experiment.config import CONFIGURATIONS, DISTURBANCE_KINDS, FEEDBACK_KINDS
 from ..experiment.scenarios import SCENARIOS
@@ -137,6 +138,27 @@ def _add_analyze(sub):
     p.set_defaults(func=commands.cmd_analyze)
 
 
+def _add_batch(sub):
+    p = sub.add_parser("batch", help="run a plan of experiments (grid, Monte Carlo) on Dask "
+                       "workers into a resumable SQLite store; 'batch status DIR', "
+                       "'batch export DIR'", description=commands.cmd_batch.__doc__)
+    p.add_argument("target", metavar="PLAN.toml | status | export",
+                   help="a plan to run, or 'status' / 'export' followed by the batch folder")
+    p.add_argument("folder", nargs="?", metavar="DIR", help="batch folder (status, export)")
+    p.add_argument("--out", default="out/batch", help="batch folder of a run (default "
+                   "out/batch): results.sqlite, traces, report")
+    p.add_argument("--workers", type=int, help="local worker processes (default: one per "
+                   "core; 0: in this process)")
+    p.add_argument("--scheduler", metavar="ADDRESS", help="an existing Dask scheduler, e.g. "
+                   "tcp://HOST:8786")
+    p.add_argument("--traces", action="store_true", help="keep every trial's traces")
+    p.add_argument("--time-limit", dest="time_limit", type=float,
+                   help="wall-time budget per experiment (s)")
+    p.add_argument("--format", choices=EXPORT_FORMATS, default="csv", help="export format")
+    p.add_argument("--quiet", action="store_true", help="no progress")
+    p.set_defaults(func=commands.cmd_batch)
+
+
 def build_parser() -> argparse.ArgumentParser:
     """The ``ilc`` argument parser with every sub-command."""
     parser = _Parser(prog="ilc", description=__doc__.splitlines()[0].split(": ", 1)[1])
@@ -168,6 +190,7 @@ def build_parser() -> argparse.ArgumentParser:
                    "loop in the master, continuous LQR in the FMU) and the interpolation study")
     p.set_defaults(func=commands.cmd_reproduce)
     _add_analyze(sub)
+    _add_batch(sub)
     return parser
 
 

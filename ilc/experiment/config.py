@@ -226,6 +226,9 @@ class Experiment:
     reference, disturbance : ReferenceConfig, DisturbanceConfig
     x0 : list of 4 floats or None
         Initial state; None: the reference's initial state.
+    x0_error : list of 4 floats
+        Added to the initial state: the rig starting off the reference (the
+        same error every trial; ``"x0_error.0"`` is its theta1 entry).
     threshold : float
         Report the first trial each error falls below it.
     target : [float, float]
@@ -249,6 +252,7 @@ class Experiment:
     reference: ReferenceConfig = field(default_factory=ReferenceConfig)
     disturbance: DisturbanceConfig = field(default_factory=DisturbanceConfig)
     x0: list | None = None
+    x0_error: list = field(default_factory=lambda: [0.0] * N_STATES)
     threshold: float = 1e-4
     target: list = field(default_factory=lambda: [1e-6, 1e-6])
 
@@ -304,6 +308,11 @@ class Experiment:
                                          f"omega2], got {self.x0!r}")
             for v in self.x0:
                 number("x0", v)
+        if not isinstance(self.x0_error, (list, tuple)) or len(self.x0_error) != N_STATES:
+            raise ConfigurationError(f"x0_error must be 4 values [theta1, theta2, omega1, "
+                                     f"omega2], got {self.x0_error!r}")
+        for v in self.x0_error:
+            number("x0_error", v)
         if self.fmu is not None and not isinstance(self.fmu, (str, Path)):
             raise ConfigurationError(f"fmu must be a path, got {self.fmu!r}")
         self.law.validate(act)
@@ -353,7 +362,14 @@ class Experiment:
         old_type = d["law"]["type"]
         for key, value in changes.items():
             head, _, rest = key.partition(".")
-            if rest:
+            if rest and isinstance(d.get(head), list):      # "x0_error.0": one entry
+                entries = list(d[head])
+                if not rest.isdigit() or int(rest) >= len(entries):
+                    raise ConfigurationError(f"{key}: {head} has entries 0 to "
+                                             f"{len(entries) - 1}")
+                entries[int(rest)] = value
+                d[head] = entries
+            elif rest:
                 if not isinstance(d.get(head), dict) and head not in ("parameters", "mismatch"):
                     raise ConfigurationError(f"{key}: {head} is not a table")
                 d.setdefault(head, {})
@@ -452,7 +468,8 @@ def resolve(exp: Experiment) -> Problem:
     feedback = feedback_gain(law, design, exp.step if exp.placement == "master" else None)
     ref = exp.reference
     y_ref = reference(ref.kind, t, design, ref.amplitude, ref.frequency)
-    x0 = y_ref[0] if exp.x0 is None else exp.x0
+    x0 = (y_ref[0] if exp.x0 is None else np.asarray(exp.x0, float)) + np.asarray(exp.x0_error,
+                                                                               float)
     return Problem(experiment=copy.deepcopy(exp), actuation=act, t=frozen_array(t), design=design,
                    fmu_parameters=fmu_params, fmu_path=path, reference=frozen_array(y_ref),
                    x0=frozen_array(x0), disturbance=exp.disturbance, feedback=feedback)

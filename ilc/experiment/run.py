@@ -23,19 +23,32 @@ def build_law(problem: Problem) -> LearningLaw:
     return law_class(problem.law.type).from_problem(problem)
 
 
-def make_runner(problem: Problem, feedback="problem", tolerance: float | None = None
-                ) -> TrialRunner:
+def make_runner(problem: Problem, feedback="problem", tolerance: float | None = None,
+                fmu_path=None, instance=None) -> TrialRunner:
     """The :class:`~ilc.master.TrialRunner` of a problem (the caller closes it).
 
-    ``feedback`` overrides the problem's (e.g. a law's own); ``tolerance``
-    the experiment's FMU tolerance.
+    Parameters
+    ----------
+    problem : Problem
+    feedback : Gain or None, optional
+        Overrides the problem's feedback (e.g. a law's own).
+    tolerance : float, optional
+        Overrides the experiment's FMU tolerance.
+    fmu_path : str or Path, optional
+        The same FMU elsewhere (a batch worker's extracted copy).
+    instance : CoSimulation, optional
+        An instance of that FMU to reuse (see :class:`~ilc.master.TrialRunner`).
+
+    Returns
+    -------
+    TrialRunner
     """
     fb = problem.feedback if feedback == "problem" else feedback
-    return TrialRunner(problem.fmu_path, problem.t, problem.x0,
+    return TrialRunner(problem.fmu_path if fmu_path is None else fmu_path, problem.t, problem.x0,
                        parameters=problem.fmu_parameters, feedback=fb,
                        placement=problem.placement, actuation=problem.actuation,
                        tolerance=problem.tolerance if tolerance is None else tolerance,
-                       interpolation=problem.interpolation)
+                       interpolation=problem.interpolation, instance=instance)
 
 
 @dataclass
@@ -79,7 +92,8 @@ class ExperimentResult:
 
 
 def run_experiment(experiment: Experiment | Problem, progress=None,
-                   law: LearningLaw | None = None) -> ExperimentResult:
+                   law: LearningLaw | None = None, time_limit: float | None = None,
+                   fmu_path=None, instance=None) -> ExperimentResult:
     """Run an experiment (or a resolved problem) on its FMU.
 
     Parameters
@@ -91,6 +105,11 @@ def run_experiment(experiment: Experiment | Problem, progress=None,
     law : LearningLaw, optional
         Overrides the law built from the problem; its ``feedback`` is the one
         applied.
+    time_limit : float, optional
+        Wall-time budget of the run (s), checked between trials.
+    fmu_path, instance : optional
+        Run on another copy of the problem's FMU, or on an existing instance of
+        it (:func:`make_runner`).
 
     Returns
     -------
@@ -107,10 +126,10 @@ def run_experiment(experiment: Experiment | Problem, progress=None,
         law = build_law(problem)
     problem.check_sampled_loop(law.feedback)
     e = problem.experiment
-    with make_runner(problem, law.feedback) as runner:
+    with make_runner(problem, law.feedback, fmu_path=fmu_path, instance=instance) as runner:
         run = run_ilc(runner, law, problem.reference, problem.trials,
                       disturbance=problem.disturbance_signal, guard=problem.guard(),
-                      progress=progress)
+                      progress=progress, time_limit=time_limit)
     metrics = [trial_metrics(r, tuple(e.target)) for r in run.records]
     summ = summary(metrics, problem.error_channels, e.threshold, tuple(e.target))
     return ExperimentResult(problem, run, metrics, summ, law.describe())

@@ -309,6 +309,7 @@ class CoSimulation:
         for fn in (self.setReal, self.getReal, self.setDer, self.doStep):
             fn.restype = ctypes.c_int
         self.closed = False
+        self.used = False      # set by the first initialisation: later users reset first
 
     def vr(self, names) -> list[int]:
         """Value references of ``names`` (an error naming missing ones)."""

@@ -114,6 +114,8 @@ class RunResult:
         Wall time of the whole run (s).
     step_time : float
         Wall time spent inside the stepping loops (s).
+    timed_out : bool
+        Whether the run stopped at its time limit.
     """
 
     records: list = field(default_factory=list)
@@ -121,6 +123,7 @@ class RunResult:
     u_next: np.ndarray = None
     wall_time: float = 0.0
     step_time: float = 0.0
+    timed_out: bool = False
 
     @property
     def completed(self):
@@ -132,7 +135,8 @@ def run_ilc(runner: TrialRunner, law: LearningLaw, y_ref: ArrayLike, n_trials: i
             u0: ArrayLike | None = None,
             disturbance: ArrayLike | Callable[[int], np.ndarray | None] | None = None,
             guard: DivergenceGuard | None = None,
-            progress: Callable[[TrialRecord], object] | None = None) -> RunResult:
+            progress: Callable[[TrialRecord], object] | None = None,
+            time_limit: float | None = None) -> RunResult:
     """Iterate trials: run, check, update the feedforward.
 
     Parameters
@@ -153,6 +157,9 @@ def run_ilc(runner: TrialRunner, law: LearningLaw, y_ref: ArrayLike, n_trials: i
         Default: ``DivergenceGuard()``.
     progress : callable(record), optional
         Called after each completed trial.
+    time_limit : float, optional
+        Wall-time budget (s): no trial starts after it is spent (the run stops
+        with ``timed_out`` set, its completed trials kept).
 
     Returns
     -------
@@ -190,6 +197,12 @@ def run_ilc(runner: TrialRunner, law: LearningLaw, y_ref: ArrayLike, n_trials: i
             break
         u = runner.actuation.apply(law.update(rec))
         result.u_next = u
+        spent = time.perf_counter() - t_start
+        if time_limit is not None and spent > time_limit and k < n_trials:
+            result.stopped = (f"time limit of {time_limit:g} s reached after trial {k} "
+                              f"({spent:.3g} s)")
+            result.timed_out = True
+            break
     result.wall_time = time.perf_counter() - t_start
     result.step_time = runner.step_time - step0
     return result

@@ -33,7 +33,7 @@ import time
 import numpy as np
 
 from ..errors import ConfigurationError, FMUError
-from ..fmi.access import FMU, ModelInfo
+from ..fmi.access import FMU, CoSimulation, ModelInfo
 from ..fmi.interpolation import ORDERS, input_polynomials
 from ..laws.operators import Gain
 from ..laws.record import TrialRecord
@@ -174,6 +174,10 @@ class TrialRunner:
         state saved after the first initialisation.
     info : ModelInfo, optional
         The FMU's model description, when already read.
+    instance : CoSimulation, optional
+        An instance of ``fmu_path``'s FMU to use instead of a new one (a batch
+        worker reuses one per FMU across experiments); it is reset before this
+        runner's first trial when it has run before, and not freed by :meth:`close`.
 
     Attributes
     ----------
@@ -184,7 +188,7 @@ class TrialRunner:
     def __init__(self, fmu_path, t, x0, parameters=None, feedback: Gain | None = None,
                  placement: str = "fmu", actuation: Actuation | str = Actuation.FULL,
                  tolerance: float = 1e-8, interpolation: int = 2, reset: str = "reset",
-                 info: ModelInfo | None = None):
+                 info: ModelInfo | None = None, instance: CoSimulation | None = None):
         self.t = np.asarray(t, dtype=float)
         self.h = float(self.t[1] - self.t[0])
         self.n = self.t.size - 1
@@ -217,11 +221,13 @@ class TrialRunner:
         if bad:
             raise ConfigurationError(f"unknown FMU parameter(s): {', '.join(bad)}")
 
-        self.instance = FMU(fmu_path, info=info).cosimulation()
+        self._owns_instance = instance is None
+        self.instance = FMU(fmu_path, info=info).cosimulation() if instance is None else instance
         try:
             self._setup(interpolation)
         except Exception:
-            self.instance.close()
+            if self._owns_instance:
+                self.instance.close()
             raise
         self.trials_run = 0
         self.step_time = 0.0   # wall time spent in the stepping loops
@@ -281,8 +287,9 @@ class TrialRunner:
         if self.reset_mode == "state" and self._state is not None:
             fmu.setFMUstate(self._state)
             return
-        if self.trials_run > 0:
+        if self.instance.used:
             fmu.reset()
+        self.instance.used = True
         fmu.setupExperiment(tolerance=self.tolerance, startTime=0.0, stopTime=self._tl[-1])
         self._status(self.instance.setReal(self.instance.c, self._param_vr,
                                       ctypes.c_size_t(len(self._param_val)), self._param_val),
@@ -430,7 +437,8 @@ class TrialRunner:
             with contextlib.suppress(Exception):   # the instance is freed next anyway
                 self.instance.slave.freeFMUstate(self._state)
             self._state = None
-        self.instance.close()
+        if self._owns_instance:
+            self.instance.close()
 
     def __enter__(self):
         return self

@@ -1,0 +1,248 @@
+"""Run a plan: resolve its experiments, hand them to workers, store each result as it lands.
+
+One code path from a laptop to a cluster: Dask distributed.  By default a
+local cluster of processes, one per core; ``scheduler="tcp://HOST:PORT"``
+runs the same plan on an existing Dask cluster; ``workers=0`` runs in this
+process (debugging).  Problems and FMU bytes are shipped, never instances;
+each worker extracts and instantiates its FMU once (:mod:`ilc.batch.worker`).
+The coordinator alone writes the store, one transaction per finished
+experiment, so an interrupted batch resumes where it stopped: experiments
+already ``done`` or ``diverged`` are skipped.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import logging
+import os
+import sys
+import time
+from pathlib import Path
+
+from ..errors import ConfigurationError
+from ..version import __version__
+from .outcome import Outcome
+from .plan import Plan, PlannedExperiment, load_plan
+from .store import Store, atomic_savez, remove_partial
+from .worker import FMUPackage, Task, fmu_package, run_task
+
+__all__ = ["run_batch", "BatchProgress"]
+
+
+class BatchProgress:
+    """Experiments done/failed/total, trials per second and ETA: a bar on a terminal
+    (tqdm), a plain line per experiment otherwise, nothing when quiet.
+
+    Parameters
+    ----------
+    total : int
+        Experiments to run.
+    skipped : int
+        Experiments already in the store.
+    stream : file, optional
+        Default: standard error.
+    quiet : bool
+    """
+
+    def __init__(self, total: int, skipped: int = 0, stream=None, quiet: bool = False):
+        self.total, self.skipped, self.quiet = total, skipped, quiet
+        self.stream = sys.stderr if stream is None else stream
+        self.counts = {"done": 0, "diverged": 0, "failed": 0}
+        self.trials = 0
+        self.t0 = time.perf_counter()
+        self._bar = None
+        if not quiet and total and getattr(self.stream, "isatty", lambda: False)():
+            from tqdm import tqdm  # optional nicety: only on a terminal
+
+            self._bar = tqdm(total=total, file=self.stream, unit="exp")
+
+    def line(self) -> str:
+        """The current state in one line."""
+        n = sum(self.counts.values())
+        spent = time.perf_counter() - self.t0
+        rate = self.trials / spent if spent > 0 else 0.0
+        eta = spent / n * (self.total - n) if n else float("nan")
+        return (f"[batch] {n}/{self.total} ({self.counts['done']} done, "
+                f"{self.counts['diverged']} diverged, {self.counts['failed']} failed; "
+                f"{self.skipped} already stored), {rate:.1f} trials/s, ETA {eta:.0f} s")
+
+    def update(self, outcome: Outcome) -> None:
+        """Count one finished experiment.
+
+        Parameters
+        ----------
+        outcome : Outcome
+        """
+        self.counts[outcome.status] += 1
+        self.trials += len(outcome.trials)
+        if self.quiet:
+            return
+        if self._bar is not None:
+            self._bar.set_postfix_str(f"{self.counts['failed']} failed, "
+                                      f"{self.trials / (time.perf_counter() - self.t0):.1f} "
+                                      f"trials/s", refresh=False)
+            self._bar.update(1)
+        else:
+            print(self.line(), file=self.stream, flush=True)
+
+    def close(self) -> None:
+        """Finish the bar."""
+        if self._bar is not None:
+            self._bar.close()
+
+
+def _tasks(planned: list[PlannedExperiment], time_limit, traces
+           ) -> tuple[list[Task], dict[str, FMUPackage]]:
+    packages: dict[str, FMUPackage] = {}
+    by_path: dict[str, str] = {}
+    tasks = []
+    for p in planned:
+        problem = p.experiment.resolve()
+        if problem.fmu_path not in by_path:
+            pkg = fmu_package(problem.fmu_path)
+            by_path[problem.fmu_path] = pkg.sha256
+            packages[pkg.sha256] = pkg
+        tasks.append(Task(p.id, p.experiment.name, p.values, problem,
+                          by_path[problem.fmu_path], time_limit, traces))
+    return tasks, packages
+
+
+def _lost(task: Task, exc: BaseException) -> Outcome:
+    """The outcome of a task whose worker died (a crash in the FMU, a kill)."""
+    return Outcome(id=task.id, name=task.name, status="failed",
+                   experiment=task.problem.experiment.to_dict(), values=dict(task.values),
+                   error=f"worker lost: {type(exc).__name__}: {exc}")
+
+
+def _local_client(workers: int):
+    import dask
+    from dask.distributed import Client, LocalCluster
+
+    # a task whose worker dies is failed at once (its retry is the task's own, once)
+    dask.config.set({"distributed.scheduler.allowed-failures": 0})
+    cluster = LocalCluster(n_workers=workers, threads_per_worker=1, processes=True,
+                           dashboard_address=None, silence_logs=logging.ERROR)
+    return Client(cluster), cluster
+
+
+def _run_dask(tasks, packages, finish, workers, scheduler):
+    from dask.distributed import Client, as_completed
+
+    cluster = None
+    if scheduler:
+        client = Client(scheduler)
+    else:
+        client, cluster = _local_client(workers)
+    try:
+        shipped = {sha: client.scatter(pkg, broadcast=True, hash=False)
+                   for sha, pkg in packages.items()}
+        pending = list(reversed(tasks))
+        running = {}
+        done = as_completed()
+
+        def submit():
+            # one task in flight per worker thread: a crashing worker takes no queued task
+            # with it, and the coordinator holds no more results than it is about to store
+            slots = max(1, sum(client.nthreads().values()))
+            while pending and len(running) < slots:
+                task = pending.pop()
+                fut = client.submit(run_task, task, shipped[task.fmu_sha256],
+                                    key=f"ilc-{task.id}", pure=False, retries=1)
+                running[fut] = task
+                done.add(fut)
+
+        submit()
+        for fut in done:
+            task = running.pop(fut)
+            try:
+                outcome = fut.result()
+            except Exception as exc:   # KilledWorker and the like: that experiment failed
+                outcome = _lost(task, exc)
+            fut.release()
+            finish(outcome)
+            submit()
+    finally:
+        client.close()
+        if cluster is not None:
+            cluster.close()
+
+
+def run_batch(plan: Plan | str | os.PathLike, out="out/batch", workers: int | None = None,
+              scheduler: str | None = None, traces: bool = False, quiet: bool = False,
+              time_limit: float | None = None, stream=None, report: bool = True) -> Store:
+    """Run every experiment of a plan not yet in the results store of ``out``.
+
+    Parameters
+    ----------
+    plan : Plan or path
+        The plan, or its TOML file.
+    out : str or Path
+        Folder of ``results.sqlite``, the traces and the report.
+    workers : int, optional
+        Local worker processes (default: one per core); 0 runs in this process.
+        Ignored with ``scheduler``.
+    scheduler : str, optional
+        Address of an existing Dask scheduler (``tcp://HOST:PORT``).
+    traces : bool
+        Keep every trial's traces (``OUT/traces/ID.npz``).
+    quiet : bool
+        No progress.
+    time_limit : float, optional
+        Wall-time budget per experiment (s), checked between trials; an
+        experiment over it is ``failed``.
+    stream : file, optional
+        Where progress goes (default: standard error).
+    report : bool
+        Write ``OUT/report.md`` and ``report.html`` at the end.
+
+    Returns
+    -------
+    Store
+        The results store (open; the caller closes it).
+
+    Raises
+    ------
+    ConfigurationError
+        Before anything runs, for an invalid plan.
+    """
+    plan = plan if isinstance(plan, Plan) else load_plan(plan)
+    if workers is not None and workers < 0:
+        raise ConfigurationError(f"workers must be 0 or more, got {workers}")
+    if time_limit is not None and not time_limit > 0:
+        raise ConfigurationError(f"time_limit must be positive, got {time_limit}")
+    planned = plan.expand()
+    out = Path(out)
+    out.mkdir(parents=True, exist_ok=True)
+    store = Store(out / "results.sqlite")
+    if (out / "traces").is_dir():
+        remove_partial(out / "traces")       # temporary files of a killed run
+    batch_id = store.start_batch(plan.name, plan.to_dict(), __version__)
+    finished = store.finished_ids()
+    todo = [p for p in planned if p.id not in finished]
+    tasks, packages = _tasks(todo, time_limit, traces)
+    progress = BatchProgress(len(tasks), len(planned) - len(todo), stream, quiet)
+
+    def finish(outcome: Outcome) -> None:
+        if outcome.arrays is not None:
+            path = out / "traces" / f"{outcome.id}.npz"
+            path.parent.mkdir(exist_ok=True)
+            atomic_savez(path, **outcome.arrays)
+            outcome = dataclasses.replace(outcome, traces=str(path), arrays=None)
+        store.record(outcome, batch_id)
+        progress.update(outcome)
+
+    try:
+        if workers == 0 and not scheduler:
+            for task in tasks:
+                finish(run_task(task, packages[task.fmu_sha256]))
+        elif tasks:
+            _run_dask(tasks, packages, finish, workers or os.cpu_count() or 1, scheduler)
+    finally:
+        progress.close()
+    if report:
+        from .report import write_report  # the renderer needs matplotlib: only when asked
+
+        write_report(store, out)
+    if not quiet:
+        print(progress.line(), file=progress.stream, flush=True)
+    return store

@@ -1,0 +1,175 @@
+"""The work of one batch experiment, on whichever process runs it.
+
+Each process keeps its FMUs: extracted once into a folder of its own (from
+the FMU's bytes, so a remote worker needs no shared file system) and
+instantiated once, the instance reset between experiments
+(:class:`WorkerFMUs`).  :func:`run_task` runs one resolved problem there and
+returns an :class:`~ilc.batch.outcome.Outcome` whatever happens: a
+configuration refusal, an exception or the time limit become a ``failed``
+outcome with its message, a stop of the divergence guard a ``diverged`` one.
+"""
+
+from __future__ import annotations
+
+import atexit
+import hashlib
+import io
+import shutil
+import tempfile
+import time
+import traceback
+import zipfile
+from dataclasses import dataclass
+from pathlib import Path
+
+import numpy as np
+
+from ..errors import ConfigurationError
+from ..experiment.problem import Problem
+from ..experiment.run import build_law, run_experiment
+from ..fmi.access import FMU, CoSimulation
+from .outcome import Outcome
+
+__all__ = ["FMUPackage", "Task", "WorkerFMUs", "run_task", "fmu_package", "TRACES"]
+
+#: the trace arrays kept per experiment (stacked over its trials)
+TRACES = ("u_ff", "tau", "disturbance", "y", "y_ref", "error")
+
+
+@dataclass(frozen=True)
+class FMUPackage:
+    """An FMU as bytes and their SHA-256: what travels to a worker once."""
+
+    sha256: str
+    data: bytes
+
+
+def fmu_package(path) -> FMUPackage:
+    """Read an FMU file into an :class:`FMUPackage`.
+
+    Parameters
+    ----------
+    path : str or Path
+
+    Returns
+    -------
+    FMUPackage
+    """
+    data = Path(path).read_bytes()
+    return FMUPackage(hashlib.sha256(data).hexdigest(), data)
+
+
+@dataclass(frozen=True)
+class Task:
+    """One planned experiment, resolved: plain data for a worker.
+
+    Attributes
+    ----------
+    id, name : str
+    values : dict
+        The swept values.
+    problem : Problem
+    fmu_sha256 : str
+        Which :class:`FMUPackage` the problem runs on.
+    time_limit : float or None
+        Wall-time budget (s).
+    keep_traces : bool
+        Return the traces with the outcome (the coordinator writes them).
+    """
+
+    id: str
+    name: str
+    values: dict
+    problem: Problem
+    fmu_sha256: str
+    time_limit: float | None = None
+    keep_traces: bool = False
+
+
+class WorkerFMUs:
+    """The FMUs of one process: extracted once and instantiated once each."""
+
+    def __init__(self):
+        self._root = Path(tempfile.mkdtemp(prefix="ilc-worker-"))
+        self._fmus: dict[str, FMU] = {}
+        self._instances: dict[str, CoSimulation] = {}
+        atexit.register(self.close)
+
+    def instance(self, package: FMUPackage) -> tuple[str, CoSimulation]:
+        """The extracted folder and the instance of ``package`` (made on first use).
+
+        Parameters
+        ----------
+        package : FMUPackage
+
+        Returns
+        -------
+        folder : str
+        instance : CoSimulation
+        """
+        sha = package.sha256
+        if sha not in self._fmus:
+            folder = self._root / sha[:16]
+            with zipfile.ZipFile(io.BytesIO(package.data)) as z:
+                z.extractall(folder)
+            self._fmus[sha] = FMU(folder)
+            self._instances[sha] = self._fmus[sha].cosimulation(instance_name="ilc-batch")
+        return self._fmus[sha].dir, self._instances[sha]
+
+    def close(self) -> None:
+        """Free the instances and remove the folders."""
+        for inst in self._instances.values():
+            inst.close()
+        self._instances.clear()
+        self._fmus.clear()
+        shutil.rmtree(self._root, ignore_errors=True)
+
+
+_FMUS: WorkerFMUs | None = None
+
+
+def _worker_fmus() -> WorkerFMUs:
+    global _FMUS
+    if _FMUS is None:
+        _FMUS = WorkerFMUs()
+    return _FMUS
+
+
+def run_task(task: Task, package: FMUPackage) -> Outcome:
+    """Run one task on this process's instance of its FMU.
+
+    Parameters
+    ----------
+    task : Task
+    package : FMUPackage
+        The task's FMU (``package.sha256 == task.fmu_sha256``).
+
+    Returns
+    -------
+    Outcome
+    """
+    t0 = time.perf_counter()
+    problem = task.problem
+    base = dict(id=task.id, name=task.name, experiment=problem.experiment.to_dict(),
+                values=dict(task.values))
+    try:
+        folder, instance = _worker_fmus().instance(package)
+        law = build_law(problem)
+        res = run_experiment(problem, law=law, time_limit=task.time_limit, fmu_path=folder,
+                             instance=instance)
+    except ConfigurationError as exc:      # e.g. a sampled loop refused at its step
+        return Outcome(status="failed", error=f"refused: {exc}",
+                       wall_time=time.perf_counter() - t0, **base)
+    except Exception as exc:               # reported, the batch goes on
+        last = traceback.extract_tb(exc.__traceback__)[-1]
+        return Outcome(status="failed", error=f"{type(exc).__name__}: {exc} "
+                       f"({Path(last.filename).name}:{last.lineno})",
+                       wall_time=time.perf_counter() - t0, **base)
+    run = res.run
+    status = "failed" if run.timed_out else ("diverged" if run.stopped else "done")
+    arrays = None
+    if task.keep_traces and run.records:
+        arrays = {name: np.stack([getattr(r, name) for r in run.records]) for name in TRACES}
+        arrays["t"] = run.records[0].t
+    return Outcome(status=status, error=run.stopped, wall_time=time.perf_counter() - t0,
+                   trials=[m.to_dict() for m in res.metrics], arrays=arrays, **base)
