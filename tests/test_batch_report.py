@@ -86,6 +86,7 @@ def test_one_axis_final_error_against_the_axis(tmp_path):
     assert "grid `law.Kd`: 50, 100, 200, 400, 800 (5 values)" in text
     assert "worker crashed: SIGSEGV" in text and "diverged at trial 2" in text
     assert "2 of 5 experiments (40 %)" in text                   # converged
+    assert "target (position 1e-06 rad and velocity 1e-06 rad/s)" in text
     # the ranking: best first, with the swept value and the trials to reach
     ranked = text.split("best first by final position error")[1]
     assert ranked.index("plan/0002") < ranked.index("plan/0001") < ranked.index("plan/0000")

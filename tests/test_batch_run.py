@@ -182,3 +182,29 @@ def test_external_scheduler_gives_the_same_metrics(in_process, dask_cluster, tmp
     with run_batch(small_plan(), out=tmp_path, scheduler=dask_cluster, quiet=True,
                    report=False) as store:
         assert metrics(store) == in_process
+
+
+def test_batch_commands(tmp_path, capsys):
+    from ilc.cli import main
+
+    plan = _write_plan(tmp_path / "plan.toml", [200.0, 400.0], trials=2)
+    out = tmp_path / "out"
+    assert main(["batch", str(plan), "--out", str(out), "--workers", "0", "--quiet"]) == 0
+    assert (out / "report.html").is_file() and (out / "report.md").is_file()
+    capsys.readouterr()
+    assert main(["batch", "status", str(out)]) == 0
+    assert capsys.readouterr().out.strip() == \
+        "done 2, diverged 0, failed 0, pending 0 (of 2 planned)"
+    assert main(["batch", "export", str(out), "--format", "csv"]) == 0
+    rows = (out / "trials.csv").read_text().splitlines()
+    assert len(rows) == 1 + 2 * 2 and "max_abs_error_1" in rows[0]
+    pytest.importorskip("pyarrow")
+    assert main(["batch", "export", str(out), "--format", "parquet"]) == 0
+    assert (out / "experiments.parquet").stat().st_size > 0
+    # bad input: one line, exit code 2, nothing run
+    (tmp_path / "bad.toml").write_text('[base]\nscenario = "pd-type"\n[grid]\n"law.Kd" = []\n')
+    assert main(["batch", str(tmp_path / "bad.toml"), "--out", str(tmp_path / "bad")]) == 2
+    err = capsys.readouterr().err.strip()
+    assert err.count("\n") == 0 and "law.Kd" in err and "empty" in err
+    assert not (tmp_path / "bad" / "results.sqlite").exists()
+    assert main(["batch", "status", str(tmp_path / "nowhere")]) == 2

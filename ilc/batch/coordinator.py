@@ -49,6 +49,7 @@ class BatchProgress:
         self.stream = sys.stderr if stream is None else stream
         self.counts = {"done": 0, "diverged": 0, "failed": 0}
         self.trials = 0
+        self.startup = 0.0     # seconds to start the cluster and set its workers up
         self.t0 = time.perf_counter()
         self._bar = None
         if not quiet and total and getattr(self.stream, "isatty", lambda: False)():
@@ -118,53 +119,75 @@ def _local_client(workers: int):
     import dask
     from dask.distributed import Client, LocalCluster
 
-    # a task whose worker dies is failed at once (its retry is the task's own, once)
+    # a task whose worker dies is not retried by the scheduler: the coordinator runs it
+    # again alone (see _run_dask), so a crashing FMU takes down two workers, not four
     dask.config.set({"distributed.scheduler.allowed-failures": 0})
     cluster = LocalCluster(n_workers=workers, threads_per_worker=1, processes=True,
                            dashboard_address=None, silence_logs=logging.ERROR)
     return Client(cluster), cluster
 
 
-def _run_dask(tasks, packages, finish, workers, scheduler):
+def _run_dask(tasks, packages, finish, workers, scheduler) -> float:
+    """Run the tasks on Dask; return the seconds spent setting the cluster up."""
     from dask.distributed import Client, as_completed
 
+    from .dask_plugin import ShipFMUs
+
+    t0 = time.perf_counter()
     cluster = None
     if scheduler:
         client = Client(scheduler)
     else:
         client, cluster = _local_client(workers)
     try:
-        shipped = {sha: client.scatter(pkg, broadcast=True, hash=False)
-                   for sha, pkg in packages.items()}
+        client.register_plugin(ShipFMUs(packages))
+        startup = time.perf_counter() - t0
         pending = list(reversed(tasks))
         running = {}
+        suspects = []
         done = as_completed()
 
-        def submit():
-            # one task in flight per worker thread: a crashing worker takes no queued task
-            # with it, and the coordinator holds no more results than it is about to store
-            slots = max(1, sum(client.nthreads().values()))
+        def submit(slots):
             while pending and len(running) < slots:
                 task = pending.pop()
-                fut = client.submit(run_task, task, shipped[task.fmu_sha256],
-                                    key=f"ilc-{task.id}", pure=False, retries=1)
+                fut = client.submit(run_task, task, key=f"ilc-{task.id}-{len(suspects)}",
+                                    pure=False)
                 running[fut] = task
                 done.add(fut)
 
-        submit()
-        for fut in done:
+        def collect(fut):
             task = running.pop(fut)
             try:
                 outcome = fut.result()
-            except Exception as exc:   # KilledWorker and the like: that experiment failed
-                outcome = _lost(task, exc)
+            except Exception as exc:   # KilledWorker and the like
+                fut.release()
+                return task, exc
             fut.release()
             finish(outcome)
-            submit()
+            return task, None
+
+        # two tasks per worker thread: one running, one queued, so that no worker waits
+        # for the coordinator, and the coordinator holds no more than it is about to store
+        slots = max(1, 2 * sum(client.nthreads().values()))
+        submit(slots)
+        for fut in done:
+            task, exc = collect(fut)
+            if exc is not None:
+                suspects.append(task)  # its worker died: maybe its fault, maybe a neighbour's
+            submit(slots)
+        # each suspect alone: a task that crashes its worker again failed; the others, lost
+        # only because they sat on a crashing worker, now run to their end
+        for task in suspects:
+            pending.append(task)
+            submit(1)
+            task, exc = collect(next(done))
+            if exc is not None:
+                finish(_lost(task, exc))
     finally:
         client.close()
         if cluster is not None:
             cluster.close()
+    return startup
 
 
 def run_batch(plan: Plan | str | os.PathLike, out="out/batch", workers: int | None = None,
@@ -236,7 +259,8 @@ def run_batch(plan: Plan | str | os.PathLike, out="out/batch", workers: int | No
             for task in tasks:
                 finish(run_task(task, packages[task.fmu_sha256]))
         elif tasks:
-            _run_dask(tasks, packages, finish, workers or os.cpu_count() or 1, scheduler)
+            progress.startup = _run_dask(tasks, packages, finish,
+                                         workers or os.cpu_count() or 1, scheduler)
     finally:
         progress.close()
     if report:

@@ -479,7 +479,7 @@ def _bands_figure(rows: list[_Experiment], sweep: _Sweep, out: Path) -> tuple[st
         color = f"C{i % 10}"
         ax.fill_between(trials, low, high, color=color, alpha=0.2, lw=0)
         ax.plot(trials, median, "o-", color=color, ms=3, lw=1.4,
-                label=f"{label} ({fmt(int(counts.max()))} samples)")
+                label=f"{label}, median (n = {fmt(int(counts.max()))})")
     ax.fill_between([], [], [], color="0.5", alpha=0.2, lw=0,
                     label=f"{fmt(_BAND[0])}–{fmt(_BAND[1])} % of the samples")
     _target_lines(ax, rows, 0, "position")

@@ -24,13 +24,14 @@ from pathlib import Path
 
 import numpy as np
 
-from ..errors import ConfigurationError
+from ..errors import ConfigurationError, FMUError
 from ..experiment.problem import Problem
 from ..experiment.run import build_law, run_experiment
 from ..fmi.access import FMU, CoSimulation
 from .outcome import Outcome
 
-__all__ = ["FMUPackage", "Task", "WorkerFMUs", "run_task", "fmu_package", "TRACES"]
+__all__ = ["FMUPackage", "Task", "WorkerFMUs", "worker_fmus", "run_task", "fmu_package",
+           "TRACES"]
 
 #: the trace arrays kept per experiment (stacked over its trials)
 TRACES = ("u_ff", "tau", "disturbance", "y", "y_ref", "error")
@@ -93,7 +94,46 @@ class WorkerFMUs:
         self._root = Path(tempfile.mkdtemp(prefix="ilc-worker-"))
         self._fmus: dict[str, FMU] = {}
         self._instances: dict[str, CoSimulation] = {}
+        self._packages: dict[str, FMUPackage] = {}
         atexit.register(self.close)
+
+    def add(self, package: FMUPackage) -> None:
+        """Keep ``package`` and extract it now (a worker's set-up), if not done yet.
+
+        Instantiation waits for the first task that runs it: a broken FMU then
+        fails that task, not the worker's set-up.
+
+        Parameters
+        ----------
+        package : FMUPackage
+        """
+        self._packages[package.sha256] = package
+        self._extract(package)
+
+    def _extract(self, package: FMUPackage) -> FMU:
+        sha = package.sha256
+        if sha not in self._fmus:
+            folder = self._root / sha[:16]
+            with zipfile.ZipFile(io.BytesIO(package.data)) as z:
+                z.extractall(folder)
+            self._fmus[sha] = FMU(folder)
+        return self._fmus[sha]
+
+    def package(self, sha256: str) -> FMUPackage:
+        """The package added under ``sha256``.
+
+        Parameters
+        ----------
+        sha256 : str
+
+        Returns
+        -------
+        FMUPackage
+        """
+        try:
+            return self._packages[sha256]
+        except KeyError:
+            raise FMUError(f"FMU {sha256[:16]} was not shipped to this worker") from None
 
     def instance(self, package: FMUPackage) -> tuple[str, CoSimulation]:
         """The extracted folder and the instance of ``package`` (made on first use).
@@ -108,13 +148,10 @@ class WorkerFMUs:
         instance : CoSimulation
         """
         sha = package.sha256
-        if sha not in self._fmus:
-            folder = self._root / sha[:16]
-            with zipfile.ZipFile(io.BytesIO(package.data)) as z:
-                z.extractall(folder)
-            self._fmus[sha] = FMU(folder)
-            self._instances[sha] = self._fmus[sha].cosimulation(instance_name="ilc-batch")
-        return self._fmus[sha].dir, self._instances[sha]
+        fmu = self._extract(package)
+        if sha not in self._instances:
+            self._instances[sha] = fmu.cosimulation(instance_name="ilc-batch")
+        return fmu.dir, self._instances[sha]
 
     def close(self) -> None:
         """Free the instances and remove the folders."""
@@ -128,21 +165,28 @@ class WorkerFMUs:
 _FMUS: WorkerFMUs | None = None
 
 
-def _worker_fmus() -> WorkerFMUs:
+def worker_fmus() -> WorkerFMUs:
+    """This process's :class:`WorkerFMUs` (made on first use).
+
+    Returns
+    -------
+    WorkerFMUs
+    """
     global _FMUS
     if _FMUS is None:
         _FMUS = WorkerFMUs()
     return _FMUS
 
 
-def run_task(task: Task, package: FMUPackage) -> Outcome:
+def run_task(task: Task, package: FMUPackage | None = None) -> Outcome:
     """Run one task on this process's instance of its FMU.
 
     Parameters
     ----------
     task : Task
-    package : FMUPackage
-        The task's FMU (``package.sha256 == task.fmu_sha256``).
+    package : FMUPackage, optional
+        The task's FMU (``package.sha256 == task.fmu_sha256``); default: the one
+        a worker's set-up added (:class:`ilc.batch.dask_plugin.ShipFMUs`).
 
     Returns
     -------
@@ -153,7 +197,8 @@ def run_task(task: Task, package: FMUPackage) -> Outcome:
     base = dict(id=task.id, name=task.name, experiment=problem.experiment.to_dict(),
                 values=dict(task.values))
     try:
-        folder, instance = _worker_fmus().instance(package)
+        fmus = worker_fmus()
+        folder, instance = fmus.instance(package or fmus.package(task.fmu_sha256))
         law = build_law(problem)
         res = run_experiment(problem, law=law, time_limit=task.time_limit, fmu_path=folder,
                              instance=instance)

@@ -47,7 +47,7 @@ class TrialMetrics:
         return {k: (list(v) if isinstance(v, tuple) else v) for k, v in asdict(self).items()}
 
 
-def trial_metrics(record: TrialRecord, tolerance=None) -> TrialMetrics:
+def trial_metrics(record: TrialRecord, tolerance=None, channels=(0, 1, 2, 3)) -> TrialMetrics:
     """Max |error| and RMS error of one trial, per error channel.
 
     Parameters
@@ -55,13 +55,16 @@ def trial_metrics(record: TrialRecord, tolerance=None) -> TrialMetrics:
     record : TrialRecord
     tolerance : (float, float), optional
         Position and velocity tolerance; sets ``reached``.
+    channels : sequence of int
+        The error channels ``reached`` counts (``(0, 2)``: the pendulum's, with
+        the wheel free).
     """
     e = record.error
     m = np.max(np.abs(e), axis=0)
     reached = None
     if tolerance is not None:
         pos, vel = tolerance
-        reached = bool(max(m[0], m[1]) <= pos and max(m[2], m[3]) <= vel)
+        reached = bool(all(m[c] <= (pos if c < 2 else vel) for c in channels))
     return TrialMetrics(trial=int(record.trial), max_abs_error=tuple(map(float, m)),
                         rms_error=tuple(map(float, np.sqrt(np.mean(e**2, axis=0)))),
                         max_tau=tuple(map(float, np.max(np.abs(record.tau), axis=0))),

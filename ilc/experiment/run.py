@@ -130,7 +130,7 @@ def run_experiment(experiment: Experiment | Problem, progress=None,
         run = run_ilc(runner, law, problem.reference, problem.trials,
                       disturbance=problem.disturbance_signal, guard=problem.guard(),
                       progress=progress, time_limit=time_limit)
-    metrics = [trial_metrics(r, tuple(e.target)) for r in run.records]
+    metrics = [trial_metrics(r, tuple(e.target), problem.error_channels) for r in run.records]
     summ = summary(metrics, problem.error_channels, e.threshold, tuple(e.target))
     return ExperimentResult(problem, run, metrics, summ, law.describe())
 
