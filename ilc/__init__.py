@@ -18,7 +18,8 @@ specs, equations), :mod:`ilc.fmi` (build, open and linearise the FMUs),
 :mod:`ilc.laws` (operators, the law protocol and registry), :mod:`ilc.master`
 (trial runner and loop), :mod:`ilc.experiment` (configuration, resolved
 problem, scenarios, runs), :mod:`ilc.reports` (renderer, reproduction,
-analysis report) and :mod:`ilc.cli`.
+analysis report), :mod:`ilc.batch` (plans, Dask workers, the results store) and
+:mod:`ilc.cli`.
 """
 
 from .batch import Plan, load_plan, run_batch

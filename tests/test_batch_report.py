@@ -82,7 +82,7 @@ def test_one_axis_final_error_against_the_axis(tmp_path):
     text = check_files(tmp_path / "report", md)
     assert figures(tmp_path / "report") == {"axis"}
     assert "Plan **kd-sweep**, 5 planned experiments" in text
-    assert "3 done, 1 diverged, 1 failed, 5 in total" in text
+    assert "3 done, 1 diverged, 0 refused, 1 failed, 5 in total" in text
     assert "grid `law.Kd`: 50, 100, 200, 400, 800 (5 values)" in text
     assert "worker crashed: SIGSEGV" in text and "diverged at trial 2" in text
     assert "2 of 5 experiments (40 %)" in text                   # converged
@@ -101,7 +101,7 @@ def test_one_categorical_axis(tmp_path):
         md = write_report(store, tmp_path)
     check_files(tmp_path, md)
     assert figures(tmp_path) == {"axis"}
-    assert "No experiment diverged or failed." in md.read_text()
+    assert "No experiment diverged, was refused or failed." in md.read_text()
 
 
 def test_best_and_worst_tables(tmp_path):
@@ -138,7 +138,7 @@ def test_two_axes_heat_map_and_failed_messages(tmp_path):
         md = write_report(store, tmp_path)
     text = check_files(tmp_path, md)
     assert figures(tmp_path) == {"heatmap"}
-    assert "4 done, 1 diverged, 1 failed, 6 in total" in text
+    assert "4 done, 1 diverged, 0 refused, 1 failed, 6 in total" in text
     assert "grid `law.rate`: 0, 0.8 (2 values)" in text
     assert "diverged: max \\|Error 1\\| grew 20x at trial 3" in text  # '|' escaped in a cell
     cell = next(line for line in text.splitlines() if line.startswith("| plan/0001 |"))
@@ -182,7 +182,7 @@ def test_random_with_a_grid_bands_per_grid_point(tmp_path):
     assert "converged %" in text                           # the table per grid point
     row = next(line for line in text.splitlines() if line.startswith("| 100 | 8 |"))
     # 8 experiments: 7 done, 0 diverged, 1 failed; converged: errors fall below 1e-6 by trial 6
-    assert row.startswith("| 100 | 8 | 7 | 0 | 1 |")
+    assert row.startswith("| 100 | 8 | 7 | 0 | 0 | 1 |")
 
 
 def test_random_only(tmp_path):
@@ -221,7 +221,7 @@ def test_empty_store_still_reports(tmp_path):
         md = write_report(store, tmp_path)
     text = check_files(tmp_path, md)
     assert "No experiments are stored yet" in text
-    assert "0 done, 0 diverged, 0 failed, 0 in total" in text
+    assert "0 done, 0 diverged, 0 refused, 0 failed, 0 in total" in text
     assert not figures(tmp_path)
 
 

@@ -138,7 +138,7 @@ def test_a_crashing_fmu_fails_its_experiment_only(tmp_path):
     assert crashed["status"] == "failed" and "worker lost" in crashed["error"]
     # the paper's D gain sampled at 1 ms is refused before it runs, recorded, not raised
     refused = rows[(str(fmu_path(PLANT)), 400.0)]
-    assert refused["status"] == "failed" and "sampled feedback is unstable" in refused["error"]
+    assert refused["status"] == "refused" and "sampled feedback is unstable" in refused["error"]
 
 
 def test_time_limit_fails_a_runaway(tmp_path):
@@ -194,7 +194,7 @@ def test_batch_commands(tmp_path, capsys):
     capsys.readouterr()
     assert main(["batch", "status", str(out)]) == 0
     assert capsys.readouterr().out.strip() == \
-        "done 2, diverged 0, failed 0, pending 0 (of 2 planned)"
+        "done 2, diverged 0, refused 0, failed 0, pending 0 (of 2 planned)"
     assert main(["batch", "export", str(out), "--format", "csv"]) == 0
     rows = (out / "trials.csv").read_text().splitlines()
     assert len(rows) == 1 + 2 * 2 and "max_abs_error_1" in rows[0]

@@ -75,7 +75,7 @@ def test_round_trip_after_reopen(path):
     batch = fill(path)
     assert path.is_file()                                # folder created
     with Store(path) as store:
-        assert store.counts() == {"done": 3, "diverged": 1, "failed": 2}
+        assert store.counts() == {"done": 3, "diverged": 1, "refused": 0, "failed": 2}
         assert set(store.counts()) == set(STATUSES)
         assert store.finished_ids() == {"exp-0000", "exp-0001", "exp-0002", "exp-0003"}
         rows = store.experiments()
@@ -180,7 +180,7 @@ def test_rerecording_a_failed_id_replaces_it_and_its_trials(path):
         again = outcome(5, n_trials=4, traces="traces/exp-0005.npz")
         store.record(again, batch)
     with Store(path) as store:
-        assert store.counts() == {"done": 4, "diverged": 1, "failed": 1}
+        assert store.counts() == {"done": 4, "diverged": 1, "refused": 0, "failed": 1}
         rows = [r for r in store.experiments() if r["id"] == "exp-0005"]
         assert len(rows) == 1 and rows[0]["status"] == "done" and rows[0]["batch_id"] == batch
         assert rows[0]["error"] is None and rows[0]["traces"] == "traces/exp-0005.npz"

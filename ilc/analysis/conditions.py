@@ -207,7 +207,7 @@ def lifted_conditions(sysd: control.StateSpace | tuple, gains: ArrayLike,
         diagonal blocks ``I - C B L_i``), ``norm_previous`` = ``||I - P L||``
         (monotonic), ``norm_current`` = ``||(I + P L)^-1||`` and
         ``rho_current`` (current-cycle law), ``norm_P``.  The structured
-        norms are exact to ``tol`` (:func:`ilc.lifted.stack_norm`).
+        norms are exact to ``tol`` (:func:`ilc.analysis.lifted.stack_norm`).
     """
     A, B, C, D = lf._abcd(sysd)
     gains = np.asarray(gains, dtype=float)
@@ -353,14 +353,14 @@ def iteration_operator(model: lf.TrialModel, law: LearningLaw,
     """Per-trial map of a learning law on the linear trial model.
 
     Without a Q-filter the error obeys ``e_{k+1} = E e_k`` with
-    ``E = I - G L`` (``G``: :attr:`ilc.lifted.TrialModel.G`, ``L``: the
+    ``E = I - G L`` (``G``: :attr:`ilc.analysis.lifted.TrialModel.G`, ``L``: the
     law's update from the error of trial ``k``, including the current-cycle
     torque it stores).  With a Q-filter the input obeys
     ``u_{k+1} - u* = Q (I - L G) (u_k - u*)``; that map is returned.
 
     Parameters
     ----------
-    model : ilc.lifted.TrialModel
+    model : ilc.analysis.lifted.TrialModel
         Must apply the law's current-cycle feedback.
     law : ilc.laws.LearningLaw
         Any law with :meth:`~ilc.laws.LearningLaw.lifted_parts`.
@@ -487,7 +487,7 @@ def trial_frequency_condition(sys: control.StateSpace, gain: Gain, h: float,
     (continuous in the FMU or sampled in the master) and ``Bt(z)`` the
     input map of the master's interpolation polynomial
     (``Gamma0 + Gamma1 sb(z) + Gamma2 sc(z)``, see
-    :func:`ilc.lifted.input_stencil`).  ``sup_w s_max(Q E(e^{jw})) < 1`` is
+    :func:`ilc.fmi.interpolation.input_stencil`).  ``sup_w s_max(Q E(e^{jw})) < 1`` is
     sufficient for monotone convergence of long trials.
 
     Parameters

@@ -565,7 +565,7 @@ class TrialModel:
     sys : control.StateSpace
         Continuous model with states ``[theta1, theta2, omega1, omega2]``
         and the actuated torques as inputs (e.g.
-        :func:`ilc.linearize.upright_model`).
+        :func:`ilc.plant.upright_model`).
     h : float
         Communication step.
     n_steps : int

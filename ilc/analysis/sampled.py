@@ -360,7 +360,7 @@ def check_sampled_loop(sys: control.StateSpace, gain: Gain | ArrayLike, step: fl
     A, B, K, rate = _actuated_gain(sys, gain, actuation)
     res = loop_stability(A, B, K, rate, float(step), horizon)
     if not res.stable:
-        h_max = largest_step(lambda h: loop_stability(A, B, K, rate, h, horizon).stable, 1.0)
+        h_max = critical_step(sys, gain, horizon, actuation)
         rho, allowed = _distinct(res.rho, res.allowed)
         raise ConfigurationError(
             f"sampled feedback is unstable at step h={step:g} s: the discretised loop "

@@ -7,7 +7,7 @@ process (debugging).  Problems and FMU bytes are shipped, never instances;
 each worker extracts and instantiates its FMU once (:mod:`ilc.batch.worker`).
 The coordinator alone writes the store, one transaction per finished
 experiment, so an interrupted batch resumes where it stopped: experiments
-already ``done`` or ``diverged`` are skipped.
+already ``done``, ``diverged`` or ``refused`` are skipped.
 """
 
 from __future__ import annotations
@@ -19,9 +19,10 @@ import sys
 import time
 from pathlib import Path
 
-from ..errors import ConfigurationError
+from ..errors import ConfigurationError, ILCError
+from ..experiment.config import experiment_fmu
 from ..version import __version__
-from .outcome import Outcome
+from .outcome import STATUSES, Outcome
 from .plan import Plan, PlannedExperiment, load_plan
 from .store import Store, atomic_savez, remove_partial
 from .worker import FMUPackage, Task, fmu_package, run_task
@@ -47,7 +48,7 @@ class BatchProgress:
     def __init__(self, total: int, skipped: int = 0, stream=None, quiet: bool = False):
         self.total, self.skipped, self.quiet = total, skipped, quiet
         self.stream = sys.stderr if stream is None else stream
-        self.counts = {"done": 0, "diverged": 0, "failed": 0}
+        self.counts = dict.fromkeys(STATUSES, 0)
         self.trials = 0
         self.startup = 0.0     # seconds to start the cluster and set its workers up
         self.t0 = time.perf_counter()
@@ -63,9 +64,9 @@ class BatchProgress:
         spent = time.perf_counter() - self.t0
         rate = self.trials / spent if spent > 0 else 0.0
         eta = spent / n * (self.total - n) if n else float("nan")
-        return (f"[batch] {n}/{self.total} ({self.counts['done']} done, "
-                f"{self.counts['diverged']} diverged, {self.counts['failed']} failed; "
-                f"{self.skipped} already stored), {rate:.1f} trials/s, ETA {eta:.0f} s")
+        counts = ", ".join(f"{v} {k}" for k, v in self.counts.items())
+        return (f"[batch] {n}/{self.total} ({counts}; {self.skipped} already stored), "
+                f"{rate:.1f} trials/s, ETA {eta:.0f} s")
 
     def update(self, outcome: Outcome) -> None:
         """Count one finished experiment.
@@ -92,20 +93,36 @@ class BatchProgress:
             self._bar.close()
 
 
-def _tasks(planned: list[PlannedExperiment], time_limit, traces
-           ) -> tuple[list[Task], dict[str, FMUPackage]]:
-    packages: dict[str, FMUPackage] = {}
-    by_path: dict[str, str] = {}
-    tasks = []
-    for p in planned:
-        problem = p.experiment.resolve()
-        if problem.fmu_path not in by_path:
-            pkg = fmu_package(problem.fmu_path)
-            by_path[problem.fmu_path] = pkg.sha256
-            packages[pkg.sha256] = pkg
-        tasks.append(Task(p.id, p.experiment.name, p.values, problem,
-                          by_path[problem.fmu_path], time_limit, traces))
-    return tasks, packages
+class _Tasks:
+    """The planned experiments as tasks, resolved one at a time as they are handed out
+    (memory stays flat in the number of experiments), and the FMUs they need."""
+
+    def __init__(self, planned: list[PlannedExperiment], time_limit, traces):
+        self.planned, self.time_limit, self.traces = planned, time_limit, traces
+        self.packages: dict[str, FMUPackage] = {}
+        self._sha: dict[str, str] = {}
+        for p in planned:                      # every FMU first: the workers get them once
+            self._sha_of(experiment_fmu(p.experiment))
+
+    def _sha_of(self, path: str) -> str:
+        if path not in self._sha:
+            pkg = fmu_package(path)
+            self._sha[path], self.packages[pkg.sha256] = pkg.sha256, pkg
+        return self._sha[path]
+
+    def __len__(self) -> int:
+        return len(self.planned)
+
+    def task(self, p: PlannedExperiment) -> Task | Outcome:
+        """The task of ``p``, or the outcome of its refusal when it does not resolve."""
+        try:
+            problem = p.experiment.resolve()
+        except ILCError as exc:
+            return Outcome(id=p.id, name=p.experiment.name, status="refused",
+                           experiment=p.experiment.to_dict(), values=dict(p.values),
+                           error=str(exc))
+        return Task(p.id, p.experiment.name, p.values, problem, self._sha_of(problem.fmu_path),
+                    self.time_limit, self.traces)
 
 
 def _lost(task: Task, exc: BaseException) -> Outcome:
@@ -121,13 +138,13 @@ def _local_client(workers: int):
 
     # a task whose worker dies is not retried by the scheduler: the coordinator runs it
     # again alone (see _run_dask), so a crashing FMU takes down two workers, not four
-    dask.config.set({"distributed.scheduler.allowed-failures": 0})
-    cluster = LocalCluster(n_workers=workers, threads_per_worker=1, processes=True,
-                           dashboard_address=None, silence_logs=logging.ERROR)
+    with dask.config.set({"distributed.scheduler.allowed-failures": 0}):
+        cluster = LocalCluster(n_workers=workers, threads_per_worker=1, processes=True,
+                               dashboard_address=None, silence_logs=logging.ERROR)
     return Client(cluster), cluster
 
 
-def _run_dask(tasks, packages, finish, workers, scheduler) -> float:
+def _run_dask(tasks: _Tasks, finish, workers, scheduler) -> float:
     """Run the tasks on Dask; return the seconds spent setting the cluster up."""
     from dask.distributed import Client, as_completed
 
@@ -140,9 +157,9 @@ def _run_dask(tasks, packages, finish, workers, scheduler) -> float:
     else:
         client, cluster = _local_client(workers)
     try:
-        client.register_plugin(ShipFMUs(packages))
+        client.register_plugin(ShipFMUs(tasks.packages))
         startup = time.perf_counter() - t0
-        pending = list(reversed(tasks))
+        pending = list(reversed(tasks.planned))
         running = {}
         suspects = []
         done = as_completed()
@@ -150,6 +167,11 @@ def _run_dask(tasks, packages, finish, workers, scheduler) -> float:
         def submit(slots):
             while pending and len(running) < slots:
                 task = pending.pop()
+                if isinstance(task, PlannedExperiment):
+                    task = tasks.task(task)
+                    if isinstance(task, Outcome):      # refused while resolving
+                        finish(task)
+                        continue
                 fut = client.submit(run_task, task, key=f"ilc-{task.id}-{len(suspects)}",
                                     pure=False)
                 running[fut] = task
@@ -242,7 +264,11 @@ def run_batch(plan: Plan | str | os.PathLike, out="out/batch", workers: int | No
     batch_id = store.start_batch(plan.name, plan.to_dict(), __version__)
     finished = store.finished_ids()
     todo = [p for p in planned if p.id not in finished]
-    tasks, packages = _tasks(todo, time_limit, traces)
+    try:
+        tasks = _Tasks(todo, time_limit, traces)
+    except Exception:
+        store.close()
+        raise
     progress = BatchProgress(len(tasks), len(planned) - len(todo), stream, quiet)
 
     def finish(outcome: Outcome) -> None:
@@ -256,11 +282,16 @@ def run_batch(plan: Plan | str | os.PathLike, out="out/batch", workers: int | No
 
     try:
         if workers == 0 and not scheduler:
-            for task in tasks:
-                finish(run_task(task, packages[task.fmu_sha256]))
-        elif tasks:
-            progress.startup = _run_dask(tasks, packages, finish,
-                                         workers or os.cpu_count() or 1, scheduler)
+            for p in tasks.planned:
+                task = tasks.task(p)
+                finish(task if isinstance(task, Outcome)
+                       else run_task(task, tasks.packages[task.fmu_sha256]))
+        elif len(tasks):
+            progress.startup = _run_dask(tasks, finish, workers or os.cpu_count() or 1,
+                                         scheduler)
+    except BaseException:
+        store.close()          # what is stored stays: a rerun resumes from there
+        raise
     finally:
         progress.close()
     if report:

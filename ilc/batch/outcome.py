@@ -6,9 +6,12 @@ from dataclasses import dataclass, field
 
 __all__ = ["STATUSES", "Outcome"]
 
-#: ``done``: ran to the end; ``diverged``: stopped by the divergence guard or an FMU failure
-#: (its completed trials kept); ``failed``: raised, crashed its worker or ran out of time
-STATUSES = ("done", "diverged", "failed")
+#: ``done``: ran to the end; ``diverged``: stopped by the divergence guard (its completed
+#: trials kept); ``refused``: refused before its first trial (e.g. a sampled loop unstable at
+#: its step); ``failed``: an FMU call failed, it raised, crashed its worker or ran out of time
+STATUSES = ("done", "diverged", "refused", "failed")
+#: the statuses a resumed batch does not run again (the others may be transient)
+FINISHED = ("done", "diverged", "refused")
 
 
 @dataclass(frozen=True)
@@ -20,7 +23,7 @@ class Outcome:
     id : str
         The planned experiment's stable id (:attr:`ilc.batch.plan.PlannedExperiment.id`).
     name : str
-    status : {"done", "diverged", "failed"}
+    status : {"done", "diverged", "refused", "failed"}
     experiment : dict
         :meth:`ilc.Experiment.to_dict` of the experiment.
     values : dict

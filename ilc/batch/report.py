@@ -325,9 +325,10 @@ def _final_panel(ax: Any, rows: list[_Experiment], xs: list[float], index: int) 
                and _positive(v := (e.final_position, e.final_velocity)[index])]
         if pts:
             ax.plot(*zip(*pts, strict=True), marker, color=color, ms=6, ls="none", label=label)
-    failed = sorted({xs[e.point[0]] for e in rows if e.status == "failed"})
-    for i, x in enumerate(failed):
-        ax.axvline(x, color="C1", ls="--", lw=1, label="failed" if i == 0 else None)
+    for status, color in (("refused", "C7"), ("failed", "C1")):
+        at = sorted({xs[e.point[0]] for e in rows if e.status == status})
+        for i, x in enumerate(at):
+            ax.axvline(x, color=color, ls="--", lw=1, label=status if i == 0 else None)
     _target_lines(ax, rows, index, what)
     ax.set_yscale("log")
     ax.set_ylabel(f"final max {what}\nerror ({_UNITS[index]})")
@@ -608,10 +609,10 @@ def _message(text: str | None) -> str:
 
 
 def _failed_table(doc: Document, rows: list[_Experiment], sweep: _Sweep) -> None:
-    """The diverged and the failed experiments with their messages."""
+    """The diverged, refused and failed experiments with their messages."""
     bad = [e for e in rows if e.status != "done"]
     if not bad:
-        doc.paragraph("No experiment diverged or failed.")
+        doc.paragraph("No experiment diverged, was refused or failed.")
         return
     keys = _param_keys(bad, sweep)
     caption = "Diverged and failed experiments, with their messages"

@@ -5,7 +5,7 @@
 * ``batches``: one row per run of a plan into the store (``id``, ``name``,
   ``plan`` as JSON, software ``version``, ``started`` ISO time);
 * ``experiments``: one row per finished experiment, keyed by its stable id
-  (``id``, ``batch_id``, ``name``, ``status`` in ``done``/``diverged``/``failed``,
+  (``id``, ``batch_id``, ``name``, ``status`` in ``done``/``diverged``/``refused``/``failed``,
   ``experiment`` and ``params`` as JSON, ``error``, ``wall_time``, ``trials``
   completed, ``finished`` ISO time, ``traces`` file), plus one column per
   swept key named as the dotted key (``"law.Kd"``), added when a plan first
@@ -47,7 +47,7 @@ from typing import Any
 import numpy as np
 
 from ..errors import ConfigurationError
-from .outcome import STATUSES, Outcome
+from .outcome import FINISHED, STATUSES, Outcome
 from .plan import Plan
 
 __all__ = ["Store", "SCHEMA_VERSION", "EXPORT_FORMATS", "TRIAL_COLUMNS", "atomic_write_bytes",
@@ -351,7 +351,8 @@ class Store:
         """
         with self._lock:
             return {r[0] for r in self._conn.execute(
-                "SELECT id FROM experiments WHERE status IN ('done', 'diverged')")}
+                f"SELECT id FROM experiments WHERE status IN "
+                f"({', '.join(repr(s) for s in FINISHED)})")}
 
     def counts(self) -> dict[str, int]:
         """Number of stored experiments per status, ``{status: n}`` (zeros included)."""
@@ -369,11 +370,27 @@ class Store:
             r["plan"] = json.loads(r["plan"])
         return rows
 
+    def pending_count(self) -> int:
+        """Experiments of the latest batch's plan that a resume would run.
+
+        Those not stored with a status in :data:`~ilc.batch.outcome.FINISHED`
+        (0 before any batch).
+
+        Raises
+        ------
+        ConfigurationError
+            The stored plan is not one :meth:`Plan.from_dict` reads.
+        """
+        with self._lock:
+            row = self._conn.execute("SELECT plan FROM batches ORDER BY id DESC LIMIT 1"
+                                     ).fetchone()
+        if row is None:
+            return 0
+        ids = {p.id for p in Plan.from_dict(json.loads(row[0])).expand()}
+        return len(ids - self.finished_ids())
+
     def planned_count(self) -> int:
         """Number of experiments the latest batch's plan expands to (0 before any batch).
-
-        With :meth:`counts` the caller computes what is pending (planned minus
-        stored, exact while the store holds the experiments of one plan).
 
         Raises
         ------

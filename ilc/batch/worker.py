@@ -5,8 +5,9 @@ the FMU's bytes, so a remote worker needs no shared file system) and
 instantiated once, the instance reset between experiments
 (:class:`WorkerFMUs`).  :func:`run_task` runs one resolved problem there and
 returns an :class:`~ilc.batch.outcome.Outcome` whatever happens: a
-configuration refusal, an exception or the time limit become a ``failed``
-outcome with its message, a stop of the divergence guard a ``diverged`` one.
+configuration refusal becomes a ``refused`` outcome, an FMU failure, an
+exception or the time limit a ``failed`` one, with its message; a stop of
+the divergence guard a ``diverged`` one.
 """
 
 from __future__ import annotations
@@ -16,6 +17,7 @@ import hashlib
 import io
 import shutil
 import tempfile
+import threading
 import time
 import traceback
 import zipfile
@@ -88,12 +90,13 @@ class Task:
 
 
 class WorkerFMUs:
-    """The FMUs of one process: extracted once and instantiated once each."""
+    """The FMUs of one process: extracted once, instantiated once per thread."""
 
     def __init__(self):
         self._root = Path(tempfile.mkdtemp(prefix="ilc-worker-"))
         self._fmus: dict[str, FMU] = {}
-        self._instances: dict[str, CoSimulation] = {}
+        self._instances: dict[tuple[str, int], CoSimulation] = {}
+        self._lock = threading.RLock()
         self._packages: dict[str, FMUPackage] = {}
         atexit.register(self.close)
 
@@ -112,6 +115,10 @@ class WorkerFMUs:
 
     def _extract(self, package: FMUPackage) -> FMU:
         sha = package.sha256
+        with self._lock:
+            return self._extract_locked(package, sha)
+
+    def _extract_locked(self, package: FMUPackage, sha: str) -> FMU:
         if sha not in self._fmus:
             folder = self._root / sha[:16]
             with zipfile.ZipFile(io.BytesIO(package.data)) as z:
@@ -147,11 +154,12 @@ class WorkerFMUs:
         folder : str
         instance : CoSimulation
         """
-        sha = package.sha256
         fmu = self._extract(package)
-        if sha not in self._instances:
-            self._instances[sha] = fmu.cosimulation(instance_name="ilc-batch")
-        return fmu.dir, self._instances[sha]
+        key = (package.sha256, threading.get_ident())   # an instance is not thread-safe
+        with self._lock:
+            if key not in self._instances:
+                self._instances[key] = fmu.cosimulation(instance_name="ilc-batch")
+            return fmu.dir, self._instances[key]
 
     def close(self) -> None:
         """Free the instances and remove the folders."""
@@ -203,7 +211,7 @@ def run_task(task: Task, package: FMUPackage | None = None) -> Outcome:
         res = run_experiment(problem, law=law, time_limit=task.time_limit, fmu_path=folder,
                              instance=instance)
     except ConfigurationError as exc:      # e.g. a sampled loop refused at its step
-        return Outcome(status="failed", error=f"refused: {exc}",
+        return Outcome(status="refused", error=str(exc),
                        wall_time=time.perf_counter() - t0, **base)
     except Exception as exc:               # reported, the batch goes on
         last = traceback.extract_tb(exc.__traceback__)[-1]
@@ -211,7 +219,8 @@ def run_task(task: Task, package: FMUPackage | None = None) -> Outcome:
                        f"({Path(last.filename).name}:{last.lineno})",
                        wall_time=time.perf_counter() - t0, **base)
     run = res.run
-    status = "failed" if run.timed_out else ("diverged" if run.stopped else "done")
+    status = ("failed" if run.timed_out or run.fmu_failed else
+              "diverged" if run.stopped else "done")
     arrays = None
     if task.keep_traces and run.records:
         arrays = {name: np.stack([getattr(r, name) for r in run.records]) for name in TRACES}

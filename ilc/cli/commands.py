@@ -133,10 +133,8 @@ def cmd_batch(args) -> int:
                     print(f)
                 return 0
             counts = store.counts()
-            planned = store.planned_count()
-            done = sum(counts.values())
             print(", ".join(f"{k} {v}" for k, v in counts.items())
-                  + f", pending {max(planned - done, 0)} (of {planned} planned)")
+                  + f", pending {store.pending_count()} (of {store.planned_count()} planned)")
         return 0
     if args.folder:
         raise ConfigurationError(f"unexpected argument {args.folder!r} after the plan")

@@ -99,7 +99,8 @@ def _add_run(sub):
     g.add_argument("--torque-limit", dest="torque_limit", type=float,
                    help="divergence: torque limit (N m)")
     g.add_argument("--mismatch", type=_mismatch,
-                   help="FMU parameter factors vs the design model, e.g. i1=1.1,i2=1.1")
+                   help="FMU parameter factors vs the design model, e.g. i1=1.1,i2=1.1 "
+                   "(replaces the scenario's or file's mismatch)")
     g.add_argument("--disturbance", choices=DISTURBANCE_KINDS, help="pivot disturbance")
     law = p.add_argument_group("law")
     law.add_argument("--law", choices=law_types(), help="learning law")

@@ -79,8 +79,8 @@ from .problem import Problem, frozen_array
 from .signals import pivot_sine, reference
 
 __all__ = ["LawConfig", "ReferenceConfig", "DisturbanceConfig", "Experiment",
-           "load_experiment", "resolve", "CONFIGURATIONS", "FEEDBACK_KINDS", "REFERENCE_KINDS",
-           "DISTURBANCE_KINDS"]
+           "load_experiment", "resolve", "experiment_fmu", "CONFIGURATIONS", "FEEDBACK_KINDS",
+           "REFERENCE_KINDS", "DISTURBANCE_KINDS"]
 
 CONFIGURATIONS = tuple(a.value for a in Actuation)
 REFERENCE_KINDS = ("paper", "sine")
@@ -263,6 +263,9 @@ class Experiment:
             self.reference = _from_dict(ReferenceConfig, self.reference, "reference")
         if isinstance(self.disturbance, dict):
             self.disturbance = _from_dict(DisturbanceConfig, self.disturbance, "disturbance")
+        for name, cls in _TABLES.items():
+            if not isinstance(getattr(self, name), cls):
+                raise ConfigurationError(f"{name} must be a table, got {getattr(self, name)!r}")
         self.validate()
 
     # ------------------------------------------------------------- validation
@@ -348,9 +351,12 @@ class Experiment:
         """A validated copy with some fields changed.
 
         Keys are field names, or dotted keys into the tables (``"law.Kd"``,
-        ``"reference.amplitude"``, ``"mismatch.i1"``); a table given as a
-        dict updates that table.  When ``law.type`` changes, the old law's
-        own options that the new law does not have are dropped.
+        ``"reference.amplitude"``, ``"mismatch.i1"``) and lists
+        (``"x0_error.0"``).  A dict given for ``law``, ``reference`` or
+        ``disturbance`` updates that table; one given for ``parameters`` or
+        ``mismatch`` replaces it (``mismatch={}``: no mismatch; a dotted key
+        changes one entry).  When ``law.type`` changes, the old law's own
+        options that the new law does not have are dropped.
 
         Examples
         --------
@@ -434,6 +440,24 @@ def load_experiment(path: str | Path) -> Experiment:
     return Experiment.from_dict(data)
 
 
+def experiment_fmu(exp: Experiment) -> str:
+    """The FMU an experiment runs on: its ``fmu``, else the built ClosedLoop FMU when the
+    feedback runs inside it, the plant FMU otherwise.
+
+    Parameters
+    ----------
+    exp : Experiment
+
+    Returns
+    -------
+    str
+    """
+    if exp.fmu is not None:
+        return str(exp.fmu)
+    in_fmu = exp.law.feedback != "none" and exp.placement == "fmu"
+    return str(fmu_path(CLOSED_LOOP if in_fmu else PLANT))
+
+
 def resolve(exp: Experiment) -> Problem:
     """Resolve an experiment into a :class:`Problem` (reads the FMU's model description once).
 
@@ -454,8 +478,7 @@ def resolve(exp: Experiment) -> Problem:
     act = exp.actuation
     t = time_grid(exp.horizon, exp.step)
     law = exp.law
-    in_fmu = law.feedback != "none" and exp.placement == "fmu"
-    path = str(exp.fmu) if exp.fmu is not None else str(fmu_path(CLOSED_LOOP if in_fmu else PLANT))
+    path = experiment_fmu(exp)
     info = read_model(path)
     missing = [k for k in PARAMETER_NAMES if k not in info.parameters]
     if missing:

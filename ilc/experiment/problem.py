@@ -123,11 +123,6 @@ class Problem:
     def error_channels(self) -> tuple[int, ...]:
         return self.actuation.error_channels
 
-    @property
-    def feedback_in_fmu(self) -> bool:
-        """Whether the feedback runs inside the ClosedLoop FMU."""
-        return self.feedback is not None and self.placement == "fmu"
-
     # ------------------------------------------------------------- derived
     def disturbance_signal(self, trial: int = 1) -> np.ndarray | None:
         """The disturbance torque of trial ``trial`` (None without one)."""

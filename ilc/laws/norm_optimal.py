@@ -297,16 +297,6 @@ class NormOptimal(LearningLaw):
                        rtol=self.cg_tol, maxiter=200)
         return sol.reshape(n + 1, m)
 
-    def input_map(self):
-        """``(G^T Q G + R)^-1 R`` (u_{k+1} - u* = this (u_k - u*)) as an operator."""
-        m, n = self.model.m, self.model.n
-        rv = np.tile(self.r, n + 1)
-
-        def mv(v):
-            return self._solve_sym(np.reshape(rv * v, (n + 1, m))).ravel()
-
-        return LinearOperator((m * (n + 1),) * 2, matvec=mv, dtype=np.float64)
-
     def predicted_rate(self, steps=60):
         """Input convergence rate ``rho((G^T Q G + R)^-1 R)`` on the model.
 

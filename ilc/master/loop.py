@@ -116,6 +116,8 @@ class RunResult:
         Wall time spent inside the stepping loops (s).
     timed_out : bool
         Whether the run stopped at its time limit.
+    fmu_failed : bool
+        Whether it stopped because an FMU call failed (not the divergence guard).
     """
 
     records: list = field(default_factory=list)
@@ -124,6 +126,7 @@ class RunResult:
     wall_time: float = 0.0
     step_time: float = 0.0
     timed_out: bool = False
+    fmu_failed: bool = False
 
     @property
     def completed(self):
@@ -183,6 +186,7 @@ def run_ilc(runner: TrialRunner, law: LearningLaw, y_ref: ArrayLike, n_trials: i
             rec = runner.run_trial(u, y_ref, d, trial=k)
         except TrialError as exc:
             result.stopped = f"trial {k}: {exc}"
+            result.fmu_failed = True
             break
         msg = guard.check(rec, max_errors)
         if msg is not None and not np.isfinite(rec.y).all():

@@ -335,7 +335,7 @@ class TrialRunner:
         n_in = self._n_in
         signal = np.hstack([u_ff + d, y_ref]) if self.in_fmu else u_ff + d
         self.values[:] = signal
-        du, d2u = input_polynomials(signal, self.h, max(self.interpolation, 0) or 0)
+        du, d2u = input_polynomials(signal, self.h, self.interpolation)
         self.derivs[:, :n_in] = du
         self.derivs[:, n_in:] = d2u
         self.outputs[:] = np.nan

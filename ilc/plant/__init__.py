@@ -15,7 +15,6 @@ from .vocabulary import (
     ERROR_NAMES,
     INPUT_NAMES,
     MODEL_NAMES,
-    OUTPUT_NAMES,
     PARAMETER_NAMES,
     PLANT,
     STATE_NAMES,
@@ -24,6 +23,6 @@ from .vocabulary import (
 )
 
 __all__ = ["Actuation", "PLANT", "CLOSED_LOOP", "MODEL_NAMES", "STATE_NAMES", "INPUT_NAMES",
-           "OUTPUT_NAMES", "PARAMETER_NAMES", "TABLE1", "ERROR_NAMES", "plant_parameters",
+           "PARAMETER_NAMES", "TABLE1", "ERROR_NAMES", "plant_parameters",
            "derived_constants", "rhs", "input_to_acceleration", "jacobian", "output_matrix",
            "upright_model", "pendulum_model"]

@@ -22,7 +22,7 @@ from numpy.typing import ArrayLike
 from ..errors import ConfigurationError
 
 __all__ = ["SPEC_DIR", "PLANT", "CLOSED_LOOP", "MODEL_NAMES", "STATE_NAMES", "INPUT_NAMES",
-           "OUTPUT_NAMES", "PARAMETER_NAMES", "TABLE1", "START_NAMES", "TOLERANCE_NAME",
+           "PARAMETER_NAMES", "TABLE1", "START_NAMES", "TOLERANCE_NAME",
            "CLOSED_LOOP_INPUTS", "CLOSED_LOOP_TORQUES", "CLOSED_LOOP_GAINS", "CROSS_GAINS",
            "GAIN_RATE_NAME", "ERROR_NAMES", "ERROR_UNITS", "N_STATES", "N_INPUTS", "Actuation"]
 
@@ -55,7 +55,6 @@ _states = _variables(_PLANT_SPEC, "output", "state")
 STATE_NAMES: tuple[str, ...] = tuple(v["name"] for v in _states)
 #: their start-value parameters
 START_NAMES: tuple[str, ...] = tuple(v["state"] for v in _states)
-OUTPUT_NAMES = STATE_NAMES
 #: plant inputs (torques): ``tau_pivot`` on the pendulum joint, ``tau_motor`` on the wheel
 INPUT_NAMES: tuple[str, ...] = tuple(v["name"] for v in _variables(_PLANT_SPEC, "input"))
 #: Table 1's physical parameters, in the paper's order
