@@ -1,3 +1,8 @@
-"""The package version (one place: pyproject.toml reads the same number)."""
+"""The package version, read from the installed package's metadata (pyproject.toml has it)."""
 
-__version__ = "0.1.0"
+from importlib.metadata import PackageNotFoundError, version
+
+try:
+    __version__ = version("ilc")
+except PackageNotFoundError:      # a source tree that was never installed
+    __version__ = "0+unknown"

@@ -12,7 +12,7 @@ from ..errors import EXIT_STOPPED, ConfigurationError
 from ..experiment.config import Experiment, load_experiment
 from ..experiment.run import run_experiment
 from ..experiment.scenarios import scenario
-from ..fmi.build import build_fmus
+from ..fmi.build import build_fmus, export_fmus, fmu_path
 from ..plant.vocabulary import MODEL_NAMES
 from ..reports.analysis import analyze
 from ..reports.demo import run_demo
@@ -20,8 +20,8 @@ from ..reports.progress import trial_printer
 from ..reports.reproduce import reproduce
 from ..reports.traces import save_traces
 
-__all__ = ["cmd_build_fmu", "cmd_demo", "cmd_run", "cmd_reproduce", "cmd_analyze", "cmd_batch",
-           "experiment_from_args"]
+__all__ = ["cmd_build_fmu", "cmd_fmu", "cmd_demo", "cmd_run", "cmd_reproduce", "cmd_analyze",
+           "cmd_batch", "experiment_from_args"]
 
 LAW_OPTIONS = {"law": "type", "feedback": "feedback", "Kp": "Kp", "Kd": "Kd", "rate": "rate",
                "learn_Kp": "learn_Kp", "learn_Kd": "learn_Kd", "learn_rate": "learn_rate",
@@ -60,6 +60,23 @@ def cmd_build_fmu(args) -> int:
     out = build_fmus(build_type="Debug" if args.debug_build else "Release")
     for name in MODEL_NAMES:
         print(out / f"{name}.fmu")
+    return 0
+
+
+def cmd_fmu(args) -> int:
+    """Print where the FMUs are, or copy them into a folder for use in other FMI tools.
+
+    'ilc fmu path [NAME]' prints the path of each FMU (or of NAME); 'ilc fmu
+    export DIR' copies them into DIR.
+    """
+    if args.action == "export":
+        if not args.arg:
+            raise ConfigurationError("ilc fmu export needs the folder to copy the FMUs into")
+        for path in export_fmus(args.arg):
+            print(path)
+        return 0
+    for name in ([args.arg] if args.arg else MODEL_NAMES):
+        print(fmu_path(name))
     return 0
 
 

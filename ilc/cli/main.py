@@ -20,6 +20,7 @@ from ..experiment.scenarios import SCENARIOS
 from ..fmi.interpolation import ORDERS
 from ..laws.base import law_types
 from ..master.runner import PLACEMENTS
+from ..plant.vocabulary import MODEL_NAMES
 from ..reports.traces import TRACE_FORMATS
 from . import commands
 
@@ -166,9 +167,15 @@ def build_parser() -> argparse.ArgumentParser:
     parser.add_argument("--debug", action="store_true",
                         help="print the full traceback of an error")
     sub = parser.add_subparsers(dest="command", metavar="COMMAND", parser_class=_Parser)
-    p = sub.add_parser("build-fmu", help="build both FMUs with CMake")
+    p = sub.add_parser("build-fmu", help="build both FMUs with CMake (in a source checkout)")
     p.add_argument("--debug-build", action="store_true", help="debug build")
     p.set_defaults(func=commands.cmd_build_fmu)
+    p = sub.add_parser("fmu", help="where the FMUs are ('fmu path [NAME]'), or copy them for "
+                       "another tool ('fmu export DIR')", description=commands.cmd_fmu.__doc__)
+    p.add_argument("action", choices=("path", "export"))
+    p.add_argument("arg", nargs="?", metavar="NAME | DIR",
+                   help=f"path: one of {', '.join(MODEL_NAMES)} (default all); export: folder")
+    p.set_defaults(func=commands.cmd_fmu)
     p = sub.add_parser("demo", help="short ILC demo on the ClosedLoop FMU, with a plot")
     p.add_argument("--out", default="out/demo", help="output folder (default out/demo)")
     p.add_argument("--trials", type=int, default=3, help="number of trials (default 3)")

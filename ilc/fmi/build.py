@@ -1,29 +1,48 @@
 """Build and locate the project's FMUs.
 
-CMake builds them from ``fmu/`` into ``build/fmus/``.  The FMI headers are
-not vendored: they are taken from the fmpy package (``fmpy/c-code``)
-unless ``FMI_HEADERS_DIR`` names another directory.
+An installed package carries its FMUs (``ilc/_fmus``, built by ``setup.py``
+when the wheel is made).  In a source checkout CMake builds them from
+``fmu/`` into ``build/fmus/`` (``ilc build-fmu``), and the newer of the two is
+used.  The FMI headers are not vendored: they are taken from the fmpy
+package (``fmpy/c-code``) unless ``FMI_HEADERS_DIR`` names another directory.
 """
 
 from __future__ import annotations
 
+import importlib.util
 import os
 import shutil
-import subprocess
-import sys
 from collections.abc import Sequence
 from pathlib import Path
 
 from ..errors import BuildError, ConfigurationError, FMUError
 from ..plant.vocabulary import MODEL_NAMES, PLANT
 
-__all__ = ["REPO_ROOT", "fmi_headers_dir", "build_dir", "build_fmus", "fmu_path"]
+__all__ = ["REPO_ROOT", "PACKAGED_DIR", "checkout_root", "fmi_headers_dir", "build_dir",
+           "build_fmus", "fmu_path", "export_fmus"]
 
 REPO_ROOT = Path(__file__).resolve().parents[2]
+#: the FMUs a wheel carries (built by ``setup.py`` into the package)
+PACKAGED_DIR = Path(__file__).resolve().parents[1] / "_fmus"
+
+
+def checkout_root() -> Path | None:
+    """The source checkout this package runs from, or None (an installed wheel)."""
+    return REPO_ROOT if (REPO_ROOT / "fmu" / "CMakeLists.txt").is_file() else None
 
 
 def fmi_headers_dir() -> Path:
-    """Directory holding ``fmi2Functions.h``: ``$FMI_HEADERS_DIR`` or fmpy's copy."""
+    """Directory holding ``fmi2Functions.h``: ``$FMI_HEADERS_DIR`` or fmpy's copy.
+
+    Returns
+    -------
+    Path
+
+    Raises
+    ------
+    BuildError
+        When that directory has no ``fmi2Functions.h``.
+    """
     env = os.environ.get("FMI_HEADERS_DIR")
     if env:
         path = Path(env)
@@ -37,13 +56,32 @@ def fmi_headers_dir() -> Path:
 
 
 def build_dir() -> Path:
-    """Build directory (``$ILC_BUILD_DIR`` or ``<repo>/build``)."""
+    """Build directory (``$ILC_BUILD_DIR`` or ``<checkout>/build``).
+
+    Returns
+    -------
+    Path
+    """
     return Path(os.environ.get("ILC_BUILD_DIR", REPO_ROOT / "build"))
+
+
+def _cmake_build_module():
+    """``fmu/cmake_build.py`` of the checkout (the one build, shared with ``setup.py``)."""
+    root = checkout_root()
+    if root is None:
+        raise BuildError(f"FMU sources not found at {REPO_ROOT / 'fmu'}: an installed "
+                         f"package carries its FMUs built ('ilc fmu path'); building needs "
+                         f"a source checkout")
+    spec = importlib.util.spec_from_file_location("ilc_fmu_cmake_build",
+                                                  root / "fmu" / "cmake_build.py")
+    module = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(module)
+    return module
 
 
 def build_fmus(build_type: str = "Release", quiet: bool = False,
                extra_args: Sequence[str] = ()) -> Path:
-    """Configure and build both FMUs with CMake; return the output folder.
+    """Configure and build both FMUs with CMake into ``<build dir>/fmus``; return that folder.
 
     Parameters
     ----------
@@ -57,49 +95,82 @@ def build_fmus(build_type: str = "Release", quiet: bool = False,
     Returns
     -------
     Path
-        The folder holding the built ``.fmu`` files (``<build dir>/fmus``).
 
     Raises
     ------
     BuildError
-        When the sources or cmake are missing or the build fails.
+        When the sources, cmake or a C compiler are missing or the build fails.
     """
-    src = REPO_ROOT / "fmu"
-    if not (src / "CMakeLists.txt").is_file():
-        raise BuildError(f"FMU sources not found at {src}")
-    cmake = shutil.which("cmake")
-    if cmake is None:
-        raise BuildError("cmake is required to build the FMUs (apt-get install cmake)")
-    bdir = build_dir() / "cmake"
-    out = build_dir() / "fmus"
-    out_kw = {"stdout": subprocess.DEVNULL} if quiet else {}
+    cmake_build = _cmake_build_module()
     try:
-        subprocess.run(
-            [cmake, "-S", str(src), "-B", str(bdir), f"-DCMAKE_BUILD_TYPE={build_type}",
-             f"-DFMI_HEADERS_DIR={fmi_headers_dir()}", f"-DFMU_OUTPUT_DIR={out}",
-             f"-DPython3_EXECUTABLE={sys.executable}", *extra_args],
-            check=True, **out_kw)
-        subprocess.run([cmake, "--build", str(bdir), "-j", "2"], check=True, **out_kw)
-    except subprocess.CalledProcessError as exc:
-        raise BuildError(f"building the FMUs failed: {' '.join(exc.cmd[:2])} ... exited "
-                         f"with status {exc.returncode}") from None
-    return out
+        return cmake_build.build(build_dir() / "fmus", fmi_headers_dir(), build_dir() / "cmake",
+                                 build_type, quiet, tuple(extra_args))
+    except cmake_build.BuildError as exc:
+        raise BuildError(str(exc)) from None
 
 
 def fmu_path(name: str = PLANT, build: bool = True) -> Path:
-    """Path of the FMU called ``name``, building it first when it is missing.
+    """Path of the FMU called ``name``.
 
-    ``$ILC_FMU_DIR`` overrides the folder that is searched (and is never built into).
+    ``$ILC_FMU_DIR`` when set (never built into); else the newer of the
+    checkout's build (``build/fmus``) and the FMUs the installed package carries;
+    in a checkout without either, the FMUs are built first (``build``).
+
+    Parameters
+    ----------
+    name : str
+        ``PLANT`` or ``CLOSED_LOOP``.
+    build : bool, optional
+        Build in a checkout when the FMU is missing.
+
+    Returns
+    -------
+    Path
+
+    Raises
+    ------
+    FMUError
+        When the FMU is not there (and cannot be built).
     """
     if name not in MODEL_NAMES:
         raise ConfigurationError(f"unknown FMU {name!r}; known: {', '.join(MODEL_NAMES)}")
+    file = f"{name}.fmu"
     env = os.environ.get("ILC_FMU_DIR")
-    folder = Path(env) if env else build_dir() / "fmus"
-    path = folder / f"{name}.fmu"
-    if not path.is_file():
-        if not build or env:
-            raise FMUError(f"FMU not found: {path} (run 'ilc build-fmu')")
-        build_fmus(quiet=True)
+    if env:
+        path = Path(env) / file
+        if not path.is_file():
+            raise FMUError(f"FMU not found: {path} ($ILC_FMU_DIR)")
+        return path
+    found = [p for p in (build_dir() / "fmus" / file, PACKAGED_DIR / file) if p.is_file()]
+    if found:
+        return max(found, key=lambda p: p.stat().st_mtime)   # a fresh development build wins
+    if checkout_root() is None or not build:
+        raise FMUError(f"FMU not found: {build_dir() / 'fmus' / file} (run 'ilc build-fmu')")
+    build_fmus(quiet=True)
+    path = build_dir() / "fmus" / file
     if not path.is_file():
         raise BuildError(f"building did not produce {path}")
     return path
+
+
+def export_fmus(folder) -> list[Path]:
+    """Copy the FMUs (every one built) into ``folder`` for use in other tools.
+
+    Parameters
+    ----------
+    folder : str or Path
+        Created when missing.
+
+    Returns
+    -------
+    list of Path
+        The copies.
+    """
+    folder = Path(folder)
+    folder.mkdir(parents=True, exist_ok=True)
+    out = []
+    for name in MODEL_NAMES:
+        target = folder / f"{name}.fmu"
+        shutil.copy2(fmu_path(name), target)
+        out.append(target)
+    return out

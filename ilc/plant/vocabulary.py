@@ -26,7 +26,11 @@ __all__ = ["SPEC_DIR", "PLANT", "CLOSED_LOOP", "MODEL_NAMES", "STATE_NAMES", "IN
            "CLOSED_LOOP_INPUTS", "CLOSED_LOOP_TORQUES", "CLOSED_LOOP_GAINS", "CROSS_GAINS",
            "GAIN_RATE_NAME", "ERROR_NAMES", "ERROR_UNITS", "N_STATES", "N_INPUTS", "Actuation"]
 
-SPEC_DIR = Path(__file__).resolve().parents[2] / "fmu" / "spec"
+#: the FMU specs: inside an installed package (copied by ``setup.py``), else the checkout's
+SPEC_DIR = next((d for d in (Path(__file__).resolve().parents[1] / "_spec",
+                             Path(__file__).resolve().parents[2] / "fmu" / "spec")
+                 if (d / "table1.toml").is_file()),
+                Path(__file__).resolve().parents[2] / "fmu" / "spec")
 
 
 def _load(name: str) -> dict:
