@@ -1,7 +1,9 @@
 #!/usr/bin/env bash
-# The main job: install, build the FMUs, reproduce the paper (report in ./out/reproduce).
+# The main job: set up .venv (runtime dependencies only), build the FMUs, reproduce the
+# paper (report in ./out/reproduce).
 set -euo pipefail
 cd "$(dirname "$0")/.."
 bash ci/install.sh
-python3 -m ilc.cli build-fmu
-python3 -m ilc.cli reproduce --out out/reproduce
+export PATH="$PWD/.venv/bin:$PATH"
+python -m ilc.cli build-fmu
+python -m ilc.cli reproduce --out out/reproduce
