@@ -153,7 +153,7 @@ def fmu_path(name: str = PLANT, build: bool = True) -> Path:
     return path
 
 
-def export_fmus(folder) -> list[Path]:
+def export_fmus(folder: str | os.PathLike) -> list[Path]:
     """Copy the FMUs (every one built) into ``folder`` for use in other tools.
 
     Parameters
