@@ -2,13 +2,16 @@
 
 from __future__ import annotations
 
+import json
 import math
+import tomllib
+from pathlib import Path
 
 import numpy as np
 
 from .errors import ConfigurationError
 
-__all__ = ["number", "choice", "weights"]
+__all__ = ["number", "choice", "weights", "read_table"]
 
 
 def number(name: str, value, positive=False, nonneg=False, integer=False):
@@ -54,3 +57,31 @@ def weights(name: str, value, size: int, positive=False) -> np.ndarray:
                                  f"{'positive' if positive else 'non-negative'}, "
                                  f"got {arr.tolist()}")
     return arr
+
+
+def read_table(path, what: str) -> dict:
+    """The table of a TOML file (JSON when the suffix is ``.json``).
+
+    Parameters
+    ----------
+    path : str or Path
+    what : str
+        What the file holds, for the message (``"experiment"``, ``"plan"``).
+
+    Returns
+    -------
+    dict
+
+    Raises
+    ------
+    ConfigurationError
+        When the file is missing or does not parse (the message names it).
+    """
+    path = Path(path)
+    if not path.is_file():
+        raise ConfigurationError(f"no {what} file {path}")
+    text = path.read_bytes()
+    try:
+        return json.loads(text) if path.suffix == ".json" else tomllib.loads(text.decode())
+    except (tomllib.TOMLDecodeError, json.JSONDecodeError, UnicodeDecodeError) as exc:
+        raise ConfigurationError(f"{path}: {exc}") from None

@@ -48,7 +48,6 @@ import hashlib
 import itertools
 import json
 import math
-import tomllib
 import warnings
 from dataclasses import dataclass
 from pathlib import Path
@@ -59,6 +58,7 @@ from scipy.stats import norm, qmc
 from ..errors import ConfigurationError, ILCError
 from ..experiment.config import Experiment
 from ..experiment.scenarios import scenario
+from ..validate import read_table
 
 __all__ = ["PlannedExperiment", "Plan", "load_plan", "METHODS", "DISTRIBUTIONS"]
 
@@ -299,15 +299,7 @@ def load_plan(path: str | Path) -> Plan:
     ConfigurationError
         When the file is missing, does not parse, or the plan is invalid.
     """
-    path = Path(path)
-    if not path.is_file():
-        raise ConfigurationError(f"no plan file {path}")
-    text = path.read_bytes()
-    try:
-        data = json.loads(text) if path.suffix == ".json" else tomllib.loads(text.decode())
-    except (tomllib.TOMLDecodeError, json.JSONDecodeError, UnicodeDecodeError) as exc:
-        raise ConfigurationError(f"{path}: {exc}") from None
-    return Plan.from_dict(data)
+    return Plan.from_dict(read_table(path, "plan"))
 
 
 def experiment_id(experiment: Experiment) -> str:

@@ -58,8 +58,6 @@ from __future__ import annotations
 
 import copy
 import dataclasses
-import json
-import tomllib
 from dataclasses import dataclass, field
 from pathlib import Path
 
@@ -72,7 +70,7 @@ from ..fmi.interpolation import ORDERS
 from ..laws.base import law_class
 from ..master.runner import PLACEMENTS, TOLERANCE_RANGE, time_grid
 from ..plant.vocabulary import CLOSED_LOOP, N_STATES, PARAMETER_NAMES, PLANT, Actuation
-from ..validate import choice, number
+from ..validate import choice, number, read_table
 from .design import feedback_gain
 from .law_config import FEEDBACK_KINDS, LawConfig
 from .problem import Problem, frozen_array
@@ -429,15 +427,7 @@ def load_experiment(path: str | Path) -> Experiment:
     ConfigurationError
         When the file is missing, does not parse, or a field is invalid.
     """
-    path = Path(path)
-    if not path.is_file():
-        raise ConfigurationError(f"no experiment file {path}")
-    text = path.read_bytes()
-    try:
-        data = json.loads(text) if path.suffix == ".json" else tomllib.loads(text.decode())
-    except (tomllib.TOMLDecodeError, json.JSONDecodeError, UnicodeDecodeError) as exc:
-        raise ConfigurationError(f"{path}: {exc}") from None
-    return Experiment.from_dict(data)
+    return Experiment.from_dict(read_table(path, "experiment"))
 
 
 def experiment_fmu(exp: Experiment) -> str:
