@@ -19,6 +19,7 @@ apt_install() {
 
 need_apt=()
 command -v cmake >/dev/null || need_apt+=(cmake)
+command -v make >/dev/null || need_apt+=(make)
 command -v cc >/dev/null || need_apt+=(gcc libc6-dev)
 if [ $with_tests = 1 ]; then
   command -v valgrind >/dev/null || need_apt+=(valgrind)

@@ -20,6 +20,8 @@ class BuildError(RuntimeError):
 def missing_tools() -> list[str]:
     """The build tools that are not on the PATH."""
     missing = [] if shutil.which("cmake") else ["cmake"]
+    if not shutil.which("make"):      # CMake's default generator (Unix Makefiles)
+        missing.append("make")
     if not any(shutil.which(cc) for cc in ("cc", "gcc", "clang")):
         missing.append("a C compiler (cc, gcc or clang)")
     return missing
@@ -33,8 +35,8 @@ def build(out, headers, work, build_type="Release", quiet=False, extra_args=(),
     """
     missing = missing_tools()
     if missing:
-        raise BuildError(f"building the FMUs needs {' and '.join(missing)} "
-                         f"(Debian: apt-get install cmake gcc)")
+        raise BuildError(f"building the FMUs needs {', '.join(missing)} "
+                         f"(Debian: apt-get install cmake make gcc)")
     cmake = shutil.which("cmake")
     out, work = Path(out).resolve(), Path(work).resolve()   # CMake runs in its own folder
     kw = {"stdout": subprocess.DEVNULL} if quiet else {}

@@ -156,7 +156,7 @@ def test_cli_errors_are_one_line_with_exit_codes(tmp_path, capsys, monkeypatch):
     monkeypatch.setenv("PATH", str(tmp_path))               # no cmake on the path
     monkeypatch.setenv("ILC_BUILD_DIR", str(tmp_path / "build"))
     assert main(["build-fmu"]) == 4
-    assert "building the FMUs needs cmake" in capsys.readouterr().err
+    assert "building the FMUs needs cmake, make" in capsys.readouterr().err
 
 
 def test_example_master_script_runs():

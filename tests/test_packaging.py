@@ -70,5 +70,5 @@ def test_building_without_cmake_names_what_is_missing(tmp_path, monkeypatch):
     spec.loader.exec_module(cmake_build)
     monkeypatch.setenv("PATH", str(tmp_path))       # neither cmake nor a C compiler
     with pytest.raises(cmake_build.BuildError,
-                       match="needs cmake and a C compiler .* apt-get install cmake gcc"):
+                       match="needs cmake, make, a C compiler .* apt-get install cmake make gcc"):
         cmake_build.build(tmp_path / "out", tmp_path, tmp_path / "work")
