@@ -222,8 +222,9 @@ def _document(rep: Reproduction, keys, loops, sections, trials) -> Document:
         f"{fmt(pole)} rad/s; sampled, it would need a step below {fmt(h_crit)} s, so it runs "
         "continuously inside the ClosedLoop FMU. That is an idealisation: no motor drive "
         "closes a loop that fast. The input stored for the next trial is the applied torque "
-        "the FMU reports (eq. 8 exactly), sent back as a quadratic input polynomial per step "
-        "(fmi2SetRealInputDerivatives, orders 1-2).")
+        "the FMU reports (eq. 8 at the nodes), sent back as a quadratic input polynomial per "
+        "step (fmi2SetRealInputDerivatives, orders 1-2); between the nodes the FMU applies "
+        "that interpolant, which sets the error floor.")
     doc.paragraph(f"{rep.summary['paper_trials']} trials of the paper scenarios took "
                   f"{rep.summary['paper_step_loop_s']:.2f} s in the stepping loops.")
     _tables(doc, rep, keys, trials)
@@ -257,14 +258,24 @@ def _tables(doc: Document, rep: Reproduction, keys, trials):
               rows, "Table 2: max |error| of the paper (rad, rad/s) beside this run's first "
               "and last trial, and the last feedforward re-simulated at tolerance 1e-12")
     e0 = rep.results[keys[0]].experiment
-    doc.table(["scenario", "trials", "max position", "max velocity", "pos < thr at",
-               "vel < thr at", "target met"],
-              [[k, r.run.completed, r.summary.get("max_position"),
-                r.summary.get("max_velocity"), r.summary.get("first_position_below"),
-                r.summary.get("first_velocity_below"), bool(r.summary.get("reached"))]
-               for k, r in rep.results.items()],
-              f"Convergence (first trial below {e0.threshold:g}; target {e0.target[0]:g} rad "
-              f"and {e0.target[1]:g} rad/s)")
+    def verified(key, res, velocity):
+        errors = rep.verified.get(key)
+        if errors is None:
+            return None
+        return max(errors[c] for c in res.problem.error_channels if (c >= 2) == velocity)
+
+    doc.table(["scenario", "trials", "max position (verified)", "max velocity (verified)",
+               "max position (in run)", "max velocity (in run)", "pos < thr at",
+               "vel < thr at", "target met (in run)"],
+              [[k, r.run.completed, verified(k, r, False), verified(k, r, True),
+                r.summary.get("max_position"), r.summary.get("max_velocity"),
+                r.summary.get("first_position_below"), r.summary.get("first_velocity_below"),
+                bool(r.summary.get("reached"))] for k, r in rep.results.items()],
+              f"Convergence of the last trial (first trial below {e0.threshold:g}; target "
+              f"{e0.target[0]:g} rad and {e0.target[1]:g} rad/s). Verified: its feedforward "
+              f"re-simulated at FMU tolerance {VERIFY_TOLERANCE:g}, the result; in run: at the "
+              f"runs' tolerance {e0.tolerance:g}, where a velocity error near 1e-15 is the "
+              f"update's fixed point on the integrator's own node values, not a physical error")
     doc.table(["scenario", "trials", "stepping loop", "wall"],
               [[k, v["trials"], v["step_loop_s"], v["wall_s"]] for k, v in rep.timings.items()],
               "Timings (s)")
