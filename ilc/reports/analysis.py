@@ -165,16 +165,25 @@ def _continuous(doc: Document, laws: list[LawEntry]) -> None:
                   "the continuous conditions compare it with 1 as the textbook writes them; "
                   "section 3 gives the sampled, dimensionless form. The exponential gain is "
                   "evaluated over t in [0, T].")
+    doc.paragraph("These are the paper's conditions as written, and they decide nothing "
+                  "here: for previous-cycle laws the comparison of the rate CB G (1/s) with 1 "
+                  "flips with the time unit (seconds against milliseconds), and for "
+                  "current-cycle laws ||(I + CB G)^-1|| < 1 holds for any positive-definite "
+                  "gain. The paper's \"D-type\" law on the positions is a P-type law on the "
+                  "velocities. The verdicts belong to the sampled and lifted forms of "
+                  "section 3.")
     rows = []
     for e in laws:
         c = e.conditions
         ct = c.continuous
         val = ct["max_current"] if c.kind == "current" else ct["max_previous"]
+        meaning = ("holds for any positive-definite gain" if c.kind == "current" else
+                   f"{_verdict(val)} in seconds (unit-dependent)")
         rows.append([e.key, c.actuation.value, c.kind,
                      ", ".join(fmt(v, 4) for v in c.rate_eigs), fmt(ct["max_previous"], 4),
-                     fmt(ct["max_current"], 4), f"{c.kind}: {_verdict(val)}"])
+                     fmt(ct["max_current"], 4), f"{c.kind}: {meaning}"])
     doc.table(["law", "reading", "kind", "eig(CB G) (1/s)", "max_t ||I - CB G||",
-               "max_t ||(I + CB G)^-1||", "applicable condition"], rows)
+               "max_t ||(I + CB G)^-1||", "the paper's condition (no verdict)"], rows)
 
 
 def _two_outputs(doc: Document, laws: list[LawEntry]) -> None:
@@ -200,10 +209,15 @@ def _two_outputs(doc: Document, laws: list[LawEntry]) -> None:
                "|1 - G CB|", "|(1 + G CB)^-1|"], rows)
 
 
-def _loop_verdict(worst: float) -> str:
+def _loop_verdict(worst: float, horizon: float) -> str:
     if worst < 0:
         return "stable"
-    return "marginal" if worst < MARGINAL_POLE else "UNSTABLE"
+    if worst == 0:
+        return "marginal (a pole at 0: the free wheel angle)"
+    if worst < MARGINAL_POLE:
+        return (f"unstable, slowly (pole +{fmt(worst)} 1/s: a factor "
+                f"{fmt(float(np.exp(worst * horizon)), 4)} over the {fmt(horizon)} s trial)")
+    return "UNSTABLE"
 
 
 def _trial_loops(doc: Document, laws: list[LawEntry]) -> None:
@@ -215,7 +229,8 @@ def _trial_loops(doc: Document, laws: list[LawEntry]) -> None:
                   "weight:")
     doc.table(["law", "reading", "closed-loop poles (1/s)", "trial loop"],
               [[e.key, e.conditions.actuation.value, fmt_poles(e.conditions.loop_poles, 4),
-                _loop_verdict(_worst_pole(e))] for e in loops])
+                _loop_verdict(_worst_pole(e), float(e.conditions.continuous_curve[0][-1]))]
+               for e in loops])
     unstable = [e for e in loops if _worst_pole(e) >= MARGINAL_POLE]
     if not unstable:
         return
@@ -289,10 +304,13 @@ def _lifted(doc: Document, laws: list[LawEntry]) -> None:
         c = e.conditions
         lf = c.lifted
         appl = lf.norm_current if c.kind == "current" else lf.norm_previous
+        verdict = _verdict(appl)
+        if c.kind == "current":   # the textbook form is an implicit update on the open loop
+            verdict += " (idealised: not the map the master runs, see below)"
         rows.append([e.key, c.actuation.value, c.kind, fmt(lf.norm_P, 4),
                      fmt(lf.rho_previous, 4), fmt(lf.norm_previous, 4),
                      fmt(lf.rho_current, 4), fmt(lf.norm_current, 4),
-                     "yes" if lf.stable_model else "no", _verdict(appl)])
+                     "yes" if lf.stable_model else "no", verdict])
     doc.table(["law", "reading", "kind", "||P||", "rho(I-PL)", "||I-PL||", "rho((I+PL)^-1)",
                "||(I+PL)^-1||", "P stable", "textbook condition for the kind"], rows)
 
@@ -304,7 +322,12 @@ def _frequency(doc: Document, laws: list[LawEntry], figures: dict[str, str]) -> 
                   "or sampled) and Bt(z) the input interpolation polynomial; s = 0 for "
                   "current-cycle laws (the applied torque is stored at the same node), "
                   "s = shift for previous-cycle laws; Q the Q-filter. Frozen gain weight at "
-                  "t = 0 and t = T. It certifies only for a stable Phi.")
+                  "t = 0 and t = T. It certifies only for a stable Phi, and only for long "
+                  "trials: frequencies below the trial's resolution 2 pi / T "
+                  f"({fmt(_resolution(laws), 3)} rad/s) are not resolved by one trial, and "
+                  "the finite-horizon edges (the first node, the end of the trial) are not in "
+                  "it, which is why it can hold where the implemented map's 2-norm (below) "
+                  "exceeds 1; it is also on the learned signal z, not the four-channel error.")
     rows = [[e.key, e.conditions.actuation.value, fc.at, fmt(fc.sup, 4),
              "yes" if fc.stable else "no",
              _verdict(fc.sup) if fc.stable else "not a certificate"]
@@ -312,7 +335,8 @@ def _frequency(doc: Document, laws: list[LawEntry], figures: dict[str, str]) -> 
     doc.table(["law", "reading", "gain at", "sup", "P stable", "condition"], rows)
     if "frequency" in figures:
         doc.figure(figures["frequency"], "Frequency-domain condition of the per-trial map "
-                   "(below 1: monotone, for a stable trial loop)")
+                   "(below 1 for a stable trial loop: monotone convergence of long trials; "
+                   "dotted: the trial's resolution 2 pi / T)")
 
 
 def _implemented(doc: Document, entries: list[LawEntry]) -> None:
@@ -325,7 +349,10 @@ def _implemented(doc: Document, entries: list[LawEntry]) -> None:
                   "2-norm. Storing the applied torque at the nodes (current-cycle laws) gives a "
                   "map whose own-node error coefficient is 1 with a zero-order hold, so "
                   "||E|| >= 1 and no monotone certificate exists in the 2-norm; convergence "
-                  "then rests on the low-frequency contraction shown above.")
+                  "then rests on the low-frequency contraction shown above. The first node "
+                  "is never updated: the initial state is the reference's, so e_k(t_0) = 0 "
+                  "in every trial and the implemented map keeps an eigenvalue 1 on that "
+                  "coordinate, a fixed mode, not a diverging one.")
     doc.table(["law", "space", "||E|| (lower bound)"],
               [[e.key, e.implemented.space or "-", fmt(e.implemented.norm_lower_bound, 4)]
                for e in impl])
@@ -432,9 +459,15 @@ def _frequency_figure(plt, laws: list[LawEntry]):
     ax.axhline(1.0, color="k", lw=0.8, ls="--")
     ax.set_xlabel("frequency (rad/s)")
     ax.set_ylabel(r"$\sigma_{max}(Q(I - e^{j\omega s} P L))$")
-    ax.set_title("Frequency-domain condition per trial (< 1: monotone)")
+    ax.axvline(_resolution(laws), color="0.5", ls=":", lw=1, label="trial resolution 2 pi / T")
+    ax.set_title("Frequency-domain condition per trial (below 1 for a stable trial loop)")
     ax.legend(fontsize=6)
     return fig
+
+
+def _resolution(laws: list[LawEntry]) -> float:
+    """2 pi / T (rad/s) of the longest trial among the laws."""
+    return 2.0 * np.pi / max(float(e.conditions.continuous_curve[0][-1]) for e in laws)
 
 
 def _sampled_figure(plt, laws: list[LawEntry]):

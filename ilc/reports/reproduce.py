@@ -304,13 +304,31 @@ def _loop_tables(doc: Document, loops: dict):
               "FMU")
 
 
+def _table2_factors(rep: Reproduction, channels) -> tuple[float, float] | None:
+    """Smallest and largest factor between Table 2 and this run's first trial (either way)."""
+    factors = []
+    for key, res in rep.results.items():
+        if key in PAPER_TABLE2 and res.metrics:
+            first = res.metrics[0].max_abs_error
+            factors += [max(PAPER_TABLE2[key][j] / first[j], first[j] / PAPER_TABLE2[key][j])
+                        for j in channels if first[j] > 0]
+    return (min(factors), max(factors)) if factors else None
+
+
 def _notes(rep: Reproduction) -> list[str]:
     paper = PAPER_TABLE2
     best = max(paper, key=lambda k: paper[k][0])
-    notes = [
-        "Table 2's values are of the order of this run's first trial (feedback only), "
-        "not of a converged trial; the continuous current-cycle laws converge to the "
-        "interpolation floor within a few trials.",
+    pendulum, wheel = _table2_factors(rep, (0, 2)), _table2_factors(rep, (1, 3))
+    notes = []
+    if pendulum and wheel:
+        notes.append(
+            f"Table 2 against this run's first trial (feedback only): the pendulum errors "
+            f"(Errors 1, 3) differ by a factor {fmt(pendulum[0], 2)} to {fmt(pendulum[1], 2)}, "
+            f"the wheel errors (Errors 2, 4) by {fmt(wheel[0], 2)} to {fmt(wheel[1], 2)}. The "
+            f"paper's pendulum values are consistent with a feedback-only trial (or with the "
+            f"paper's Step 1-3 as written, 'ilc reproduce --extras'), not with a converged "
+            f"one; its wheel values match neither.")
+    notes += [
         f"The paper's text calls the exponential-gain law the best, although its Error 1 "
         f"({fmt(paper['exp-d-type'][0])}) is the largest Error 1 of Table 2 ({best}).",
         "Eq. 15's second line misses a 1/I factor; the FMU uses the corrected equation "
