@@ -381,13 +381,10 @@ class Store:
         ConfigurationError
             The stored plan is not one :meth:`Plan.from_dict` reads.
         """
-        with self._lock:
-            row = self._conn.execute("SELECT plan FROM batches ORDER BY id DESC LIMIT 1"
-                                     ).fetchone()
-        if row is None:
+        plan = self._latest_plan()
+        if plan is None:
             return 0
-        ids = {p.id for p in Plan.from_dict(json.loads(row[0])).expand()}
-        return len(ids - self.finished_ids())
+        return len({p.id for p in plan.expand()} - self.finished_ids())
 
     def planned_count(self) -> int:
         """Number of experiments the latest batch's plan expands to (0 before any batch).
@@ -397,10 +394,14 @@ class Store:
         ConfigurationError
             The stored plan is not one :meth:`Plan.from_dict` reads.
         """
+        plan = self._latest_plan()
+        return 0 if plan is None else len(plan)
+
+    def _latest_plan(self) -> Plan | None:
         with self._lock:
             row = self._conn.execute("SELECT plan FROM batches ORDER BY id DESC LIMIT 1"
                                      ).fetchone()
-        return 0 if row is None else len(Plan.from_dict(json.loads(row[0])))
+        return None if row is None else Plan.from_dict(json.loads(row[0]))
 
     def swept_columns(self) -> dict[str, str]:
         """``{swept key: its column of the experiments table}`` (the key itself unless it
