@@ -39,11 +39,32 @@ def in_process(tmp_path_factory):
         return metrics(store)
 
 
-def test_dask_workers_match_the_in_process_run_bitwise(in_process, tmp_path):
+def test_dask_workers_match_the_in_process_run_bitwise(in_process, tmp_path, monkeypatch):
+    """Bitwise the in-process metrics; the closed workers leave no extraction folder."""
     assert len(in_process) == 2 and all(s == "done" for s, _ in in_process.values())
-    with run_batch(small_plan(), out=tmp_path, workers=2, quiet=True, report=False) as store:
+    scratch = tmp_path / "tmp"
+    scratch.mkdir()
+    monkeypatch.setenv("TMPDIR", str(scratch))      # the worker processes' temporary dir
+    with run_batch(small_plan(), out=tmp_path / "out", workers=2, quiet=True,
+                   report=False) as store:
         assert metrics(store) == in_process
         assert store.counts()["done"] == 2
+    assert not list(scratch.glob("ilc-worker-*"))
+
+
+def test_stale_worker_folders_are_removed(tmp_path):
+    """A killed worker's folder goes with the next worker; live and foreign ones stay."""
+    from ilc.batch.worker import remove_stale_folders
+
+    dead = subprocess.Popen([sys.executable, "-c", "pass"])
+    dead.wait()
+    stale = tmp_path / f"ilc-worker-{dead.pid}-abc"
+    live = tmp_path / f"ilc-worker-{os.getppid()}-abc"
+    foreign = tmp_path / "ilc-worker-notapid"
+    for d in (stale, live, foreign):
+        (d / "sub").mkdir(parents=True)
+    assert remove_stale_folders(tmp_path) == [stale]
+    assert not stale.exists() and live.exists() and foreign.exists()
 
 
 def test_rerun_skips_what_is_stored_and_a_changed_plan_adds_only_new(in_process, tmp_path):

@@ -22,8 +22,9 @@ N = 60
 
 def _loop(delay=1, n=N):
     p = plant_parameters()
-    K = delayed_dlqr(p, H, delay).K[1:2]
-    return hw.HardwareLoop(K=K, h=H, n=n, delay=delay, params=p)
+    gain = delayed_dlqr(p, H, delay)
+    return hw.HardwareLoop(K=gain.K[1:2], h=H, n=n, delay=delay, params=p,
+                           K_prev=float(getattr(gain, "K_prev", np.zeros((2, 2)))[1, 1]))
 
 
 def _laws(loop, Gu):
@@ -206,7 +207,35 @@ def test_hardware_section_is_formatted_from_the_study():
     md = doc.markdown()
     for v in (study.plant.rho, study.design.rho, study.robust["worst_rho"]):
         assert fmt(v, 4) in md
-    assert fmt(study.plant.floor_rms) in md and "Uncertainty set: 35 plants" in md
+    assert fmt(study.plant.floor_rms) in md and "Uncertainty set, on a 0.1 s trial: 35 plants" in md
+    assert "--hardware full` certifies the scenario's 3 s trial" in md
+
+
+@pytest.mark.fmu
+def test_set_and_trade_off_on_their_own_trial():
+    """set_horizon: certificates on one trial, the set and the trade-off on another.
+
+    The study states both lengths, the section says which trial T is (the
+    scenario's own when the lengths agree), and the set's numbers are those
+    of a study run wholly on the short trial.
+    """
+    from dataclasses import replace
+
+    from ilc.reports.analysis import _hardware
+    from ilc.reports.hardware_study import compute_hardware
+    from ilc.reports.render import Document
+
+    both = compute_hardware(horizon=0.12, trials=3, robust_samples=1, set_horizon=0.08)
+    short = compute_hardware(horizon=0.08, run=False, robust_samples=1)
+    assert both.n == 120 and both.horizon == pytest.approx(0.12)
+    assert both.set_horizon == pytest.approx(0.08) and both.scenario_horizon == 3.0
+    assert both.robust["worst_norm"] == pytest.approx(short.robust["worst_norm"], rel=1e-12)
+    assert both.plant.rho != pytest.approx(short.plant.rho, rel=1e-6)
+    doc = Document("t")
+    _hardware(doc, replace(both, scenario_horizon=both.horizon), {})
+    md = doc.markdown()
+    assert "Here T is the scenario's own 0.12 s trial (N = 120)" in md
+    assert "Uncertainty set, on a 0.08 s trial" in md
 
 
 def test_never_acting_last_sample_is_left_out():
@@ -254,3 +283,77 @@ def test_montecarlo_script_runs(capsys):
                      "--scenario", "hardware"]) == 0
     out = capsys.readouterr().out
     assert "nominal" in out and "LHS 1" in out and "summary: hardware: 2/2 converge" in out
+
+
+@pytest.mark.parametrize("delay, K_prev", [(1, None), (1, 0.4), (0, 0.3)])
+def test_trial_map_equals_the_dense_lifted_map(delay, K_prev):
+    """trial_map (Markov parameters and Riccati sweeps) is the dense map to round-off.
+
+    On a varied plant with the unmodelled lag, with the Q-filter and noise on
+    every channel: T, the floor's covariance parts, the certificate and the
+    floor; also the robust certificate through the sweep against the dense L.
+    """
+    n = 70
+    loop = _loop(delay, n)
+    if K_prev is not None:
+        loop = hw.HardwareLoop(K=loop.K, h=H, n=n, delay=delay, params=loop.params,
+                               K_prev=K_prev)
+    q, r, beta = [1.0, 0.0, 1e-4, 0.0], 1e-9, 0.6
+    Gu_nom, _ = loop.lifted()
+    L = hw.norm_optimal_gain(Gu_nom, q, r, beta)
+    Phi, Bu, _, Cz = loop.closed_loop(None)
+    sweep = hw.NormOptimalSweep(Phi, Bu, Cz, q, r, n, beta)
+    v = hw.PlantVariation({"mgl": 1.15, "i1": 0.85}, lag=1e-3, label="v")
+    Gu, Gn = loop.lifted(v)
+    Q = QFilter(300.0, edge="zero").matrix(n + 1, H)
+    var4 = np.array([1e-8, 1e-9, 4e-6, 1e-6])
+    dense = hw.HardwareMap(Gu, Gn, Q, L).trial_map(np.tile(var4, n + 1))
+    fast = hw.trial_map(loop, v, sweep, Q, var4, chunk=13)
+    scale = np.abs(dense.T).max()
+    assert np.abs(fast.T - dense.T).max() <= 1e-12 * scale
+    assert np.array_equal(fast.output, dense.output)
+    # the noise columns come in another order: compare the covariances they give
+    W_d, W_f = dense.noise @ dense.noise.T, fast.noise @ fast.noise.T
+    assert np.abs(W_f - W_d).max() <= 1e-12 * np.abs(W_d).max()
+    S_d = dense.output_noise @ dense.output_noise.T
+    S_f = fast.output_noise @ fast.output_noise.T
+    assert np.abs(S_f - S_d).max() <= 1e-12 * np.abs(S_d).max()
+    cd, cf = dense.certificate(), fast.certificate()
+    assert cf["acting"] == cd["acting"]
+    assert cf["rho"] == pytest.approx(cd["rho"], rel=1e-10)
+    assert cf["norm"] == pytest.approx(cd["norm"], rel=1e-10)
+    fd, ff = dense.floor(draws=200), fast.floor(draws=200)
+    assert np.allclose(ff["std"], fd["std"], rtol=1e-9, atol=0)
+    assert ff["max"] == pytest.approx(fd["max"], rel=1e-3)     # Cholesky of an ill-posed cov
+    rd = hw.robust_certificate(loop, Q, L, [v])
+    rf = hw.robust_certificate(loop, Q, sweep, [v])
+    assert rf.rho[0] == pytest.approx(rd.rho[0], rel=1e-10)
+    assert rf.norm[0] == pytest.approx(rd.norm[0], rel=1e-10)
+
+
+def test_sweep_is_the_hardware_laws_step():
+    """NormOptimalSweep on blocks equals HardwareNormOptimal.step column by column."""
+    loop = _loop(1, n=90)
+    gain = delayed_dlqr(loop.params, H, 1)
+    model = SampledDelayedModel(loop.params, H, loop.n, gain, 1)
+    law = HardwareNormOptimal(model, q=(1.0, 0.0, 1e-4, 0.0), r=1e-9, beta=0.7)
+    Phi, Bu, _, Cz = loop.closed_loop(None)
+    sweep = hw.NormOptimalSweep(Phi, Bu, Cz, law.q, law.r, loop.n, law.beta)
+    e = np.random.default_rng(5).standard_normal((loop.n, 4, 3))
+    got = sweep.apply(np.einsum("dc,ncm->ndm", sweep.CW, e))
+    for m in range(3):
+        want = law.beta * law.step(e[:, :, m])
+        assert np.allclose(got[:, m], want, rtol=0, atol=1e-12 * np.abs(want).max())
+
+
+def test_floor_needs_noise_and_norm_of_a_long_square_map():
+    """A noise-free TrialMap has no floor (one line); norm2 above DENSE_LIMIT is the SVD's."""
+    loop = _loop(1, n=30)
+    Phi, Bu, _, Cz = loop.closed_loop(None)
+    sweep = hw.NormOptimalSweep(Phi, Bu, Cz, [1.0, 0.0, 1e-4, 0.0], 1e-9, loop.n)
+    with pytest.raises(ConfigurationError, match="no measurement noise"):
+        hw.trial_map(loop, None, sweep).floor()
+    with pytest.raises(ConfigurationError, match="steps"):
+        hw.trial_map(_loop(1, n=31), None, sweep)
+    M = np.random.default_rng(2).standard_normal((hw.DENSE_LIMIT + 5,) * 2)
+    assert hw.norm2(M) == pytest.approx(np.linalg.svd(M, compute_uv=False)[0], rel=1e-12)

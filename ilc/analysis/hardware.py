@@ -26,7 +26,7 @@ feedback) iterates exactly::
 samples) while the error-space map ``I - G_u L`` of one input and four error
 channels keeps an eigenvalue 1 of multiplicity at least ``3 N`` whatever the
 law (without a Q-filter mixing it back, the never-acting ``u(t_N)`` is left
-out: :meth:`HardwareMap.acting`).  ``rho(T) < 1`` gives convergence, ``||T||_2 < 1`` monotone
+out: :meth:`TrialMap.acting`).  ``rho(T) < 1`` gives convergence, ``||T||_2 < 1`` monotone
 convergence of ``||u_k - u_inf||_2``; when only ``rho(T) < 1`` holds,
 :func:`lyapunov_norm` constructs the weighted norm ``||v||_P = sqrt(v' P v)``
 with ``T' P T = P - I``, in which ``T`` contracts by ``sqrt(1 - 1/lambda_max(P))``.
@@ -40,9 +40,20 @@ of variance ``q^2 / 12``) the steady state over trials is::
 (``u_k`` depends on the noise of earlier trials only, ``G_n n_k`` on this
 trial's): :func:`noise_floor`.
 
-Everything here is dense linear algebra on explicit matrices (trials of a
-few hundred to a thousand samples; memory ``16 (N+1)^2`` bytes per matrix,
-the eigenvalues ``O(N^3)``); nothing opens an FMU or imports the laws.
+Two ways to the same map.  :class:`HardwareMap` holds the explicit lifted
+matrices (``G_u`` has ``4 (N+1)`` rows, ``G_n`` ``4 (N+1)`` columns: for
+trials of up to a thousand samples, and for the checks).  :func:`trial_map`
+builds only what the certificate and the floor use, at the scenario's own
+length: ``T`` (``(N+1)^2``), the noise factor ``N_n Sigma^(1/2)`` on the
+channels the loop or the law reads, and the floor channel's rows of ``G_u``
+and ``G_n``, from the loop's Markov parameters (the sampled loop is
+time-invariant, so every column is a shift of one impulse response) and
+the norm-optimal step's Riccati sweeps applied to blocks of columns
+(:class:`NormOptimalSweep`, equal to the law's step); the 3 s trial of the
+hardware scenario (``N = 3000``) needs about ``8 (N+1)^2`` bytes per matrix
+and no ``4 (N+1)``-row one.  Both end in a :class:`TrialMap`, whose
+certificate and floor are one code.  Nothing here opens an FMU or imports
+the laws.
 """
 
 from __future__ import annotations
@@ -64,7 +75,7 @@ __all__ = ["PlantVariation", "UNCERTAIN_PARAMETERS", "UNCERTAINTY", "LAG_TIME_CO
            "lifted_feedback", "norm_optimal_gain", "lyapunov_norm", "noise_covariance",
            "noise_floor", "uncertainty_set", "robust_certificate", "RobustCertificate",
            "simulate_trials", "spectral_radius", "norm2", "stein", "DENSE_LIMIT",
-           "with_lag"]
+           "with_lag", "TrialMap", "NormOptimalSweep", "trial_map"]
 
 #: the parameters the uncertainty set varies (``mgl``: the gravity moment m̄l·g on its own)
 UNCERTAIN_PARAMETERS = ("m1", "l1", "i1", "i2", "mgl")
@@ -150,14 +161,15 @@ def continuous_model(params: Mapping[str, float] | None = None,
 
 
 def sampled_closed_loop(A: ArrayLike, B: ArrayLike, C: ArrayLike, K: ArrayLike, h: float,
-                        delay: int = 1) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+                        delay: int = 1, K_prev: float = 0.0
+                        ) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
     """The sampled loop with zero-order hold and an optional one-sample delay.
 
     ``z_{i+1} = Phi z_i + B_u u_i + B_n n_i``, ``x_i = C_z z_i``: the
     feedforward ``u`` held over each step, the controller output
-    ``c_i = -K (x_i + n_i)`` (the reference enters the affine part only)
-    applied at sample ``i`` (``delay = 0``) or ``i + 1`` (``delay = 1``, its
-    state the pending output, zero at ``t_0``).
+    ``c_i = -K (x_i + n_i) - K_prev c_{i-1}`` (the reference enters the
+    affine part only; ``c_{-1} = 0``) applied at sample ``i`` (``delay = 0``)
+    or ``i + 1`` (``delay = 1``, its state the pending output, zero at ``t_0``).
 
     Parameters
     ----------
@@ -168,6 +180,9 @@ def sampled_closed_loop(A: ArrayLike, B: ArrayLike, C: ArrayLike, K: ArrayLike, 
     h : float
         Controller sample period = communication step (s).
     delay : {0, 1}
+    K_prev : float
+        Gain on the controller's own previous output (the delayed ``dlqr``'s
+        ``u_prev`` term; 0: states only).
 
     Returns
     -------
@@ -180,15 +195,25 @@ def sampled_closed_loop(A: ArrayLike, B: ArrayLike, C: ArrayLike, K: ArrayLike, 
                                  f"got {K.shape}")
     if delay not in (0, 1):
         raise ConfigurationError(f"delay must be 0 or 1 samples, got {delay!r}")
+    K_prev = float(K_prev)
+    if not np.isfinite(K_prev):
+        raise ConfigurationError(f"K_prev must be finite, got {K_prev!r}")
     Ad, Bd = zoh(A, B, float(h))
     nz, m = Ad.shape[0], Bd.shape[1]
-    if delay == 0:
+    if delay == 0 and K_prev == 0.0:
         return Ad - Bd @ K @ C, Bd, -Bd @ K, C
+    # the state carries the controller's last output: pending (delay 1) or applied (delay 0)
     Phi = np.zeros((nz + m, nz + m))
-    Phi[:nz, :nz], Phi[:nz, nz:] = Ad, Bd
+    Phi[:nz, :nz] = Ad
     Phi[nz:, :nz] = -K @ C
+    Phi[nz:, nz:] = -K_prev * np.eye(m)
     Bu = np.vstack([Bd, np.zeros((m, m))])
     Bn = np.vstack([np.zeros((nz, C.shape[0])), -K])
+    if delay == 0:      # c_i acts at once: the plant sees the new output row
+        Phi[:nz] += Bd @ Phi[nz:]
+        Bn[:nz] = -Bd @ K
+    else:
+        Phi[:nz, nz:] = Bd
     return Phi, Bu, Bn, np.hstack([C, np.zeros((C.shape[0], m))])
 
 
@@ -216,6 +241,8 @@ class HardwareLoop:
         0 or 1 controller samples.
     params : dict
         Nominal physical parameters (the design model).
+    K_prev : float
+        Gain on the controller's previous output (:func:`sampled_closed_loop`).
     """
 
     K: np.ndarray
@@ -223,6 +250,13 @@ class HardwareLoop:
     n: int
     delay: int = 1
     params: Mapping[str, float] = field(default_factory=dict)
+    K_prev: float = 0.0
+
+    def closed_loop(self, variation: PlantVariation | None = None
+                    ) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+        """:func:`sampled_closed_loop` of the plant ``variation`` under this controller."""
+        A, B, C = continuous_model(self.params, variation)
+        return sampled_closed_loop(A, B, C, self.K, self.h, self.delay, self.K_prev)
 
     def lifted(self, variation: PlantVariation | None = None, noise: bool = True
                ) -> tuple[np.ndarray, np.ndarray | None]:
@@ -235,8 +269,7 @@ class HardwareLoop:
         G_n : ndarray, shape (4 (N+1), 4 (N+1))
             Measurement noise to states at the nodes.
         """
-        A, B, C = continuous_model(self.params, variation)
-        Phi, Bu, Bn, Cz = sampled_closed_loop(A, B, C, self.K, self.h, self.delay)
+        Phi, Bu, Bn, Cz = self.closed_loop(variation)
         return (_node_lifted(Phi, Bu, Cz, self.n),
                 _node_lifted(Phi, Bn, Cz, self.n) if noise else None)
 
@@ -298,37 +331,33 @@ def norm_optimal_gain(Gu: np.ndarray, q: ArrayLike, r: float, beta: float = 1.0,
     return L
 
 
-#: above this size spectral radii and 2-norms come from ARPACK (dense LAPACK below): the
-#: top of these spectra can be a tight cluster, where ARPACK takes minutes and LAPACK on a
-#: thousand samples a second
+#: above this size a square matrix's 2-norm comes from the eigenvalues of ``M' M`` (below:
+#: the SVD)
 DENSE_LIMIT = 1200
 
 
 def spectral_radius(M: np.ndarray) -> float:
-    """Largest eigenvalue modulus of a square matrix (ARPACK above :data:`DENSE_LIMIT`).
+    """Largest eigenvalue modulus of a square matrix (LAPACK).
 
-    ARPACK is asked for the six largest-modulus eigenvalues, so a cluster at
-    the top does not hide its largest member; when it does not converge, LAPACK.
+    Dense on purpose: the top of these spectra is a tight cluster (many
+    eigenvalues near ``1 - beta``), where ARPACK takes minutes or fails, and
+    LAPACK on the 3001 samples of a 3 s trial takes seconds.
     """
-    M = np.asarray(M, float)
-    if M.shape[0] <= DENSE_LIMIT:
-        return float(np.max(np.abs(np.linalg.eigvals(M))))
-    from scipy.sparse.linalg import ArpackNoConvergence, eigs
-
-    v0 = np.random.default_rng(1).standard_normal(M.shape[0])
-    try:
-        vals = eigs(M, k=6, which="LM", tol=1e-10, v0=v0, ncv=min(M.shape[0] - 1, 60),
-                    maxiter=2000, return_eigenvectors=False)
-    except ArpackNoConvergence:     # a tight cluster at the top: LAPACK settles it
-        return float(np.max(np.abs(np.linalg.eigvals(M))))
-    return float(np.max(np.abs(vals)))
+    return float(np.max(np.abs(np.linalg.eigvals(np.asarray(M, float)))))
 
 
 def norm2(M: np.ndarray) -> float:
-    """Induced 2-norm of a matrix (ARPACK above :data:`DENSE_LIMIT`)."""
+    """Induced 2-norm of a matrix.
+
+    Above :data:`DENSE_LIMIT` rows: ``sqrt(lambda_max(M' M))`` by a symmetric
+    eigensolver (square ``M``; a third of an SVD's cost, error ``eps ||M||^2``
+    on the square) or ARPACK (rectangular).
+    """
     M = np.asarray(M, float)
     if min(M.shape) <= DENSE_LIMIT:
         return float(np.linalg.norm(M, 2))
+    if M.shape[0] == M.shape[1]:
+        return float(np.sqrt(max(np.linalg.eigvalsh(M.T @ M)[-1], 0.0)))
     from scipy.sparse.linalg import svds
 
     v0 = np.random.default_rng(1).standard_normal(min(M.shape))
@@ -415,22 +444,6 @@ class HardwareMap:
         M = np.eye(self.Gu.shape[1]) - self.L @ self.Gu
         return M if self.Q is None else self.Q @ M
 
-    def acting(self, T: np.ndarray | None = None) -> int:
-        """How many leading feedforward samples the certificate is about.
-
-        Under a hold ``u(t_N)`` never acts (``G_u``'s last column is zero);
-        when it also does not feed back into the others (``T[:N, N] = 0``: no
-        Q-filter mixing it in), its own coordinate is a fixed mode of ``T``
-        with eigenvalue ``T[N, N]`` (1 for a law that holds ``du(t_N)``) that no
-        error sees, and the map that matters is ``T[:N, :N]``.  Otherwise all
-        ``N + 1``.
-        """
-        T = self.T if T is None else T
-        n1 = T.shape[0]
-        if not np.any(self.Gu[:, -1]) and not np.any(T[:-1, -1]):
-            return n1 - 1
-        return n1
-
     @property
     def noise_input(self) -> np.ndarray:
         """``N_n = -Q L (G_n + I)``: this trial's noise in the next feedforward."""
@@ -440,11 +453,77 @@ class HardwareMap:
         M[:, used] -= self.L[:, used]
         return M if self.Q is None else self.Q @ M
 
+    def trial_map(self, noise_var: np.ndarray | None = None, channel: int = 0,
+                  T: np.ndarray | None = None) -> TrialMap:
+        """The parts the certificate and the floor use (:class:`TrialMap`).
+
+        Parameters
+        ----------
+        noise_var : ndarray, shape (4 (N+1),), optional
+            :func:`noise_covariance` (None: no floor).
+        channel : int
+            Error channel of the floor (0: theta1).
+        T : ndarray, optional
+            :attr:`T` when already formed.
+        """
+        T = self.T if T is None else T
+        p = N_STATES
+        noise = out_noise = None
+        if noise_var is not None and self.Gn is not None:
+            keep = np.flatnonzero(np.asarray(noise_var) > 0)
+            sd = np.sqrt(np.asarray(noise_var, float)[keep])
+            noise = self.noise_input[:, keep] * sd
+            out_noise = self.Gn[channel::p][:, keep] * sd
+        return TrialMap(T=T, noise=noise, output=self.Gu[channel::p],
+                        output_noise=out_noise, last_acts=bool(np.any(self.Gu[:, -1])))
+
     def certificate(self, weighted: bool = True, T: np.ndarray | None = None
                     ) -> dict[str, float | None]:
-        """``rho``, ``norm`` (2-norm) and, if ``weighted``, the Lyapunov-weighted rate.
+        """:meth:`TrialMap.certificate` of this map (``T``: :attr:`T` when already formed)."""
+        return self.trial_map(T=T).certificate(weighted)
 
-        ``T``: :attr:`T` when already formed.
+
+@dataclass(frozen=True)
+class TrialMap:
+    """What the certificate and the noise floor need of the per-trial map.
+
+    Attributes
+    ----------
+    T : ndarray, shape (N+1, N+1)
+        ``Q (I - L G_u)``.
+    noise : ndarray, shape (N+1, m) or None
+        ``N_n Sigma^(1/2)`` on the ``m`` noise sources that reach the next
+        feedforward or the error (None: noise-free).
+    output : ndarray, shape (N+1, N+1)
+        The floor channel's rows of ``G_u`` (nodes ``t_0..t_N``).
+    output_noise : ndarray, shape (N+1, m) or None
+        The floor channel's rows of ``G_n Sigma^(1/2)``.
+    last_acts : bool
+        Whether ``u(t_N)`` reaches any state (never under a hold).
+    """
+
+    T: np.ndarray
+    noise: np.ndarray | None
+    output: np.ndarray
+    output_noise: np.ndarray | None
+    last_acts: bool = False
+
+    def acting(self) -> int:
+        """How many leading feedforward samples the certificate is about.
+
+        Under a hold ``u(t_N)`` never acts; when it also does not feed back
+        into the others (``T[:N, N] = 0``: no Q-filter mixing it in), its own
+        coordinate is a fixed mode of ``T`` with eigenvalue ``T[N, N]`` (1
+        for a law that holds ``du(t_N)``) that no error sees, and the map
+        that matters is ``T[:N, :N]``.  Otherwise all ``N + 1``.
+        """
+        n1 = self.T.shape[0]
+        if not self.last_acts and not np.any(self.T[:-1, -1]):
+            return n1 - 1
+        return n1
+
+    def certificate(self, weighted: bool = True) -> dict[str, float | None]:
+        """``rho``, ``norm`` (2-norm) and, if ``weighted``, the Lyapunov-weighted rate.
 
         Returns
         -------
@@ -454,9 +533,8 @@ class HardwareMap:
             (``"2-norm"``, ``"P-norm"`` or None), ``acting``: the samples
             evaluated (:meth:`acting`).
         """
-        T = self.T if T is None else T
-        k = self.acting(T)
-        T = T[:k, :k]
+        k = self.acting()
+        T = self.T[:k, :k]
         rho, nrm = _rho(T), norm2(T)
         lyap = lyapunov_norm(T, rho) if weighted and nrm >= 1.0 else None
         return {"rho": rho, "norm": nrm,
@@ -465,14 +543,65 @@ class HardwareMap:
                 "monotone": "2-norm" if nrm < 1.0 else ("P-norm" if lyap else None),
                 "acting": k}
 
+    def floor(self, draws: int = 400, seed: int = 0) -> dict[str, float | np.ndarray]:
+        """Steady-state error covariance over trials, and the expected floor on the channel.
+
+        Solves ``X_u = T X_u T' + N_n Sigma N_n'`` (discrete Lyapunov, by
+        doubling: :func:`stein`) and forms ``Cov(e) = G_u X_u G_u' + G_n Sigma
+        G_n'`` on the floor channel.
+
+        Parameters
+        ----------
+        draws : int
+            Gaussian draws for the expected maximum over the trial.
+        seed : int
+
+        Returns
+        -------
+        dict
+            ``std`` (per node, ``t_0..t_N``), ``rms`` (expected RMS over
+            ``t_1..t_N``: sqrt of the mean variance), ``max`` (expected
+            ``max_i |e_i|``), ``max_p90``.
+
+        Raises
+        ------
+        ConfigurationError
+            Noise-free map, or ``rho(T) >= 1`` (no floor).
+        """
+        if self.noise is None or self.output_noise is None:
+            raise ConfigurationError("the map has no measurement noise: no floor")
+        k = self.acting()           # a never-acting u(t_N) would random-walk unseen
+        F = self.noise[:k]
+        W = F @ F.T                 # stein() refuses rho >= 1: no floor then
+        Xu = stein(self.T[:k, :k], 0.5 * (W + W.T))
+        G = self.output[:, :k]
+        cov = G @ Xu @ G.T + self.output_noise @ self.output_noise.T
+        cov = 0.5 * (cov + cov.T)
+        std = np.sqrt(np.clip(np.diag(cov), 0.0, None))
+        mx = _max_draws(cov[1:, 1:], int(draws), seed)
+        return {"std": std, "rms": float(np.sqrt(np.mean(std[1:] ** 2))),
+                "max": float(np.mean(mx)), "max_p90": float(np.quantile(mx, 0.9))}
+
+
+def _max_draws(cov: np.ndarray, draws: int, seed: int) -> np.ndarray:
+    """``max_i |e_i|`` of ``draws`` Gaussian trials ``e ~ N(0, cov)``.
+
+    A Cholesky factor (``N^3 / 3``) where ``cov`` is numerically definite,
+    otherwise the eigendecomposition's square root (semi-definite).
+    """
+    z = np.random.default_rng(seed).standard_normal((cov.shape[0], draws))
+    try:
+        F = np.linalg.cholesky(cov)
+    except np.linalg.LinAlgError:
+        lam, V = np.linalg.eigh(cov)
+        F = V * np.sqrt(np.clip(lam, 0.0, None))
+    return np.max(np.abs(F @ z), axis=0)
+
 
 def noise_floor(hmap: HardwareMap, noise_var: np.ndarray, channel: int = 0,
                 draws: int = 400, seed: int = 0, T: np.ndarray | None = None
                 ) -> dict[str, float | np.ndarray]:
-    """Steady-state error covariance over trials, and the expected floor on one channel.
-
-    Solves ``X_u = T X_u T' + N_n Sigma N_n'`` (discrete Lyapunov) and forms
-    ``Cov(e) = G_u X_u G_u' + G_n Sigma G_n'``.
+    """:meth:`TrialMap.floor` of a dense map.
 
     Parameters
     ----------
@@ -491,28 +620,183 @@ def noise_floor(hmap: HardwareMap, noise_var: np.ndarray, channel: int = 0,
     Returns
     -------
     dict
-        ``std`` (per node, ``t_0..t_N``), ``rms`` (expected RMS over
-        ``t_1..t_N``: sqrt of the mean variance), ``max`` (expected
-        ``max_i |e_i|``), ``max_p90``.
+        As :meth:`TrialMap.floor`.
     """
-    T = hmap.T if T is None else T
-    k = hmap.acting(T)          # a never-acting u(t_N) would random-walk unseen
-    T, Nn = T[:k, :k], hmap.noise_input[:k]
-    W = (Nn * noise_var) @ Nn.T        # stein() refuses rho >= 1: no floor then
-    Xu = stein(T, 0.5 * (W + W.T))
-    p = N_STATES
-    Gu_c, Gn_c = hmap.Gu[channel::p, :k], hmap.Gn[channel::p]
-    cov = Gu_c @ Xu @ Gu_c.T + (Gn_c * noise_var) @ Gn_c.T
-    cov = 0.5 * (cov + cov.T)
-    std = np.sqrt(np.clip(np.diag(cov), 0.0, None))
-    # the expected maximum of the correlated trial: draws from N(0, cov) over t_1..t_N
-    c1 = cov[1:, 1:]
-    lam, V = np.linalg.eigh(c1)
-    F = V * np.sqrt(np.clip(lam, 0.0, None))
-    z = np.random.default_rng(seed).standard_normal((c1.shape[0], int(draws)))
-    mx = np.max(np.abs(F @ z), axis=0)
-    return {"std": std, "rms": float(np.sqrt(np.mean(std[1:] ** 2))),
-            "max": float(np.mean(mx)), "max_p90": float(np.quantile(mx, 0.9))}
+    return hmap.trial_map(noise_var, channel, T).floor(draws, seed)
+
+
+class NormOptimalSweep:
+    """``beta (G' W G + r I)^-1 G' W`` of a design model, applied by its Riccati sweeps.
+
+    The same finite-horizon tracking problem as the hardware law's step
+    (``min sum_i ||e_i - C z_i||_W^2 + r du_i^2`` over ``z_{i+1} = A z_i +
+    B du_i``, ``z_0 = 0``, errors at ``t_1..t_N``), here on blocks of
+    right-hand sides at once: ``O(N nz^2)`` per column, no ``N x N`` solve.
+
+    Parameters
+    ----------
+    A, B, C : ndarray
+        The design model's sampled loop (:func:`sampled_closed_loop`:
+        ``Phi``, ``B_u``, ``C_z``).
+    q : array_like, shape (4,)
+        Error weights (``W = diag(q)``).
+    r : float
+        Input weight.
+    n : int
+        Steps ``N``.
+    beta : float
+        Learning gain.
+    hold_last : bool
+        ``du(t_N) = du(t_{N-1})`` (it never acts under a hold).
+    """
+
+    def __init__(self, A, B, C, q, r: float, n: int, beta: float = 1.0,
+                 hold_last: bool = True):
+        self.A, self.B, self.C = (np.asarray(X, float) for X in (A, B, C))
+        self.n, self.beta, self.hold_last = int(n), float(beta), bool(hold_last)
+        W = np.diag(np.asarray(q, float))
+        #: ``C' W``: weighted errors to the adjoint's forcing, shape (nz, 4)
+        self.CW = self.C.T @ W
+        CWC = self.CW @ self.C
+        P = CWC.copy()
+        nz = self.A.shape[0]
+        self._K = np.empty((self.n, nz))
+        self._Hinv = np.empty(self.n)
+        self._AclT = np.empty((self.n, nz, nz))
+        self._Acl = np.empty((self.n, nz, nz))
+        b = self.B[:, 0]
+        for i in range(self.n - 1, -1, -1):
+            Pb = P @ b
+            H = float(r) + float(b @ Pb)
+            Ki = (Pb @ self.A) / H
+            self._K[i], self._Hinv[i] = Ki, 1.0 / H
+            self._Acl[i] = self.A - np.outer(b, Ki)
+            self._AclT[i] = self._Acl[i].T
+            P = self.A.T @ P @ self._Acl[i]
+            if i >= 1:
+                P = P + CWC
+            P = 0.5 * (P + P.T)
+
+    def apply(self, dw: np.ndarray) -> np.ndarray:
+        """``beta L e`` for columns of errors given as ``dw[i] = C' W e(t_{i+1})``.
+
+        Parameters
+        ----------
+        dw : ndarray, shape (N, nz, m)
+
+        Returns
+        -------
+        ndarray, shape (N + 1, m)
+        """
+        n, b = self.n, self.B[:, 0]
+        m = dw.shape[2]
+        kff = np.empty((n, m))
+        s = dw[n - 1].copy()
+        for i in range(n - 1, -1, -1):             # s is s_{i+1} here
+            kff[i] = self._Hinv[i] * (b @ s)
+            if i >= 1:
+                s = dw[i - 1] + self._AclT[i] @ s
+        du = np.empty((n + 1, m))
+        z = np.zeros((self.A.shape[0], m))
+        for i in range(n):
+            du[i] = kff[i] - self._K[i] @ z
+            z = self._Acl[i] @ z + np.outer(b, kff[i])
+        du[n] = du[n - 1] if self.hold_last else 0.0
+        return self.beta * du
+
+
+def _shifted_columns(seq: np.ndarray, cols: np.ndarray, n: int, lag: int) -> np.ndarray:
+    """Columns ``j`` of the lower Toeplitz ``X[r] = seq[r - j - lag]`` (zero where negative).
+
+    ``seq``: (n, d); returns (n, d, len(cols)).
+    """
+    idx = np.arange(n)[:, None] - cols[None, :] - lag
+    padded = np.vstack([seq, np.zeros((1, seq.shape[1]))])    # index -1: the zero row
+    out = padded[np.where(idx >= 0, idx, -1)]                  # (n, m, d)
+    return np.ascontiguousarray(np.moveaxis(out, 2, 1))
+
+
+def _node_toeplitz(seq: np.ndarray) -> np.ndarray:
+    """``(N+1, N+1)`` lower Toeplitz of node responses: ``X[i, j] = seq[i - 1 - j]`` (``i > j``)."""
+    from scipy.linalg import toeplitz
+
+    n = seq.shape[0]
+    return toeplitz(np.concatenate([[0.0], seq]), np.zeros(n + 1))
+
+
+def trial_map(loop: HardwareLoop, variation: PlantVariation | None, sweep: NormOptimalSweep,
+              Q: np.ndarray | None = None, noise_var: ArrayLike | None = None,
+              channel: int = 0, chunk: int = 512) -> TrialMap:
+    """The per-trial map of the norm-optimal law on one plant, built without lifted matrices.
+
+    ``T = Q (I - beta L G_u)``: every column of ``G_u`` is the loop's impulse
+    response shifted (the sampled loop is time-invariant), and ``beta L``
+    is :meth:`NormOptimalSweep.apply` on blocks of ``chunk`` such columns.
+    With noise, the columns of ``N_n = -Q beta L (G_n + I)`` of the
+    channels that reach the law or the loop come the same way.
+
+    Parameters
+    ----------
+    loop : HardwareLoop
+        Controller, step, trial (its design model is ``sweep``'s).
+    variation : PlantVariation or None
+        The plant the law runs on (None: the design model).
+    sweep : NormOptimalSweep
+        The law's step, designed on the nominal model.
+    Q : ndarray, shape (N+1, N+1), optional
+        Q-filter matrix.
+    noise_var : array_like, shape (4,), optional
+        Per-sample measurement variance of each channel
+        (:func:`noise_covariance`'s first four entries); None: no floor.
+    channel : int
+        Error channel of the floor.
+    chunk : int
+        Columns per block (memory ``8 N nz chunk`` bytes).
+
+    Returns
+    -------
+    TrialMap
+    """
+    n = loop.n
+    if sweep.n != n:
+        raise ConfigurationError(f"the sweep has {sweep.n} steps, the loop {n}")
+    Phi, Bu, Bn, Cz = loop.closed_loop(variation)
+    from .lifted import markov_parameters
+
+    Mu = markov_parameters((Phi, Bu, Cz), n)[:, :, 0]          # (n, 4): x(t_{k+1}) of u(t_0)
+    CW = sweep.CW
+
+    def columns(seq_w, direct=None):
+        """``beta L`` of ``-(shifted responses + direct)`` for every node, blocks of chunk."""
+        out = np.empty((n + 1, n + 1))
+        for j0 in range(0, n + 1, chunk):
+            cols = np.arange(j0, min(j0 + chunk, n + 1))
+            dw = _shifted_columns(seq_w, cols, n, 0)
+            if direct is not None:      # the noise itself in the measured error at t_j
+                rows = cols[cols >= 1] - 1
+                dw[rows, :, np.flatnonzero(cols >= 1)] += direct
+            out[:, cols] = -sweep.apply(dw)
+        return out
+
+    M = np.eye(n + 1) + columns(Mu @ CW.T)          # I - beta L G_u
+    T = M if Q is None else Q @ M
+    del M
+    output = _node_toeplitz(Mu[:, channel])
+    noise = out_noise = None
+    if noise_var is not None:
+        var = np.asarray(noise_var, float)
+        reads = np.any(CW != 0, axis=0) | np.any(Bn != 0, axis=0)
+        chans = [c for c in range(N_STATES) if var[c] > 0 and reads[c]]
+        if chans:
+            blocks, outs = [], []
+            for c in chans:
+                Mn = markov_parameters((Phi, Bn[:, c:c + 1], Cz), n)[:, :, 0]
+                Nc = columns(Mn @ CW.T, CW[:, c])           # -beta L (G_n + I), channel c
+                sd = np.sqrt(var[c])
+                blocks.append(sd * (Nc if Q is None else Q @ Nc))
+                outs.append(sd * _node_toeplitz(Mn[:, channel]))
+            noise, out_noise = np.hstack(blocks), np.hstack(outs)
+    return TrialMap(T=T, noise=noise, output=output, output_noise=out_noise, last_acts=False)
 
 
 def uncertainty_set(samples: int = 100, seed: int = 0, width: float = UNCERTAINTY,
@@ -586,15 +870,20 @@ class RobustCertificate:
     not_monotone: list[str]
 
 
-def robust_certificate(loop: HardwareLoop, Q: np.ndarray | None, L: np.ndarray,
+def robust_certificate(loop: HardwareLoop, Q: np.ndarray | None,
+                       L: np.ndarray | NormOptimalSweep,
                        plants: Sequence[PlantVariation]) -> RobustCertificate:
     """``rho`` and ``||T||_2`` of the nominal law's map on every plant of a set.
 
     Parameters
     ----------
     loop : HardwareLoop
-    Q, L : ndarray
-        Designed on the nominal model (fixed over the set).
+    Q : ndarray or None
+        Q-filter matrix.
+    L : ndarray or NormOptimalSweep
+        The learning matrix, or the norm-optimal step that applies it
+        (:func:`trial_map`: no lifted matrices); designed on the nominal
+        model, fixed over the set.
     plants : sequence of PlantVariation
 
     Returns
@@ -603,7 +892,11 @@ def robust_certificate(loop: HardwareLoop, Q: np.ndarray | None, L: np.ndarray,
     """
     rho, nrm = [], []
     for v in plants:
-        c = HardwareMap(loop.lifted(v, noise=False)[0], None, Q, L).certificate(weighted=False)
+        if isinstance(L, NormOptimalSweep):
+            tmap = trial_map(loop, v, L, Q)
+        else:
+            tmap = HardwareMap(loop.lifted(v, noise=False)[0], None, Q, L).trial_map()
+        c = tmap.certificate(weighted=False)
         rho.append(c["rho"])
         nrm.append(c["norm"])
     rho, nrm = np.array(rho), np.array(nrm)
@@ -658,13 +951,14 @@ def simulate_trials(loop: HardwareLoop, variation: PlantVariation | None, update
         nk = np.zeros((n + 1, N_STATES)) if noise is None else np.asarray(noise(k), float)
         z = np.zeros(A.shape[0])
         z[:N_STATES] = x0
-        pending = 0.0
+        pending = last = 0.0
         x = np.empty((n + 1, N_STATES))
         em = np.empty((n + 1, N_STATES))
         for i in range(n + 1):
             x[i] = C @ z
             em[i] = ref[i] - (x[i] + nk[i])
-            c = float((K @ em[i])[0])
+            c = float((K @ em[i])[0]) - loop.K_prev * last
+            last = c
             if loop.delay:
                 fb, pending = pending, c
             else:

@@ -11,7 +11,7 @@ from __future__ import annotations
 
 from distributed import WorkerPlugin
 
-from .worker import FMUPackage, worker_fmus
+from .worker import FMUPackage, close_worker_fmus, worker_fmus
 
 __all__ = ["ShipFMUs"]
 
@@ -35,3 +35,11 @@ class ShipFMUs(WorkerPlugin):
         fmus = worker_fmus()
         for package in self.packages.values():
             fmus.add(package)
+
+    def teardown(self, worker) -> None:
+        """Called by Dask when the worker closes: free the instances, remove the folder.
+
+        Now rather than at the interpreter's exit, which a worker that is then
+        killed never reaches.
+        """
+        close_worker_fmus()

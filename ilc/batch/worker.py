@@ -15,6 +15,7 @@ from __future__ import annotations
 import atexit
 import hashlib
 import io
+import os
 import shutil
 import tempfile
 import threading
@@ -33,8 +34,8 @@ from ..fmi.access import FMU, CoSimulation
 from ..fmi.access3 import FMU3, fmi_version
 from .outcome import Outcome
 
-__all__ = ["FMUPackage", "Task", "WorkerFMUs", "worker_fmus", "run_task", "fmu_package",
-           "TRACES"]
+__all__ = ["FMUPackage", "Task", "WorkerFMUs", "worker_fmus", "close_worker_fmus",
+           "remove_stale_folders", "run_task", "fmu_package", "TRACES", "FOLDER_PREFIX"]
 
 #: the trace arrays kept per experiment (stacked over its trials)
 TRACES = ("u_ff", "tau", "disturbance", "y", "y_ref", "error")
@@ -90,11 +91,66 @@ class Task:
     keep_traces: bool = False
 
 
+#: prefix of a worker's extraction folder; the owning process id follows
+FOLDER_PREFIX = "ilc-worker-"
+
+
+def _alive(pid: int) -> bool:
+    try:
+        os.kill(pid, 0)
+    except ProcessLookupError:
+        return False
+    except PermissionError:         # another user's live process
+        return True
+    return True
+
+
+def remove_stale_folders(parent: str | Path | None = None) -> list[Path]:
+    """Remove the extraction folders of worker processes that no longer run.
+
+    A worker that is killed (a crashed FMU, SIGKILL, a Dask nanny's
+    restart) runs no exit handler, so its folder stays; the next worker on
+    the machine removes it.
+    Only folders named ``ilc-worker-<pid>-*`` of this user whose process is
+    gone are touched.
+
+    Parameters
+    ----------
+    parent : path, optional
+        Where the folders are (default: the temporary directory).
+
+    Returns
+    -------
+    list of Path
+        The folders removed.
+    """
+    parent = Path(tempfile.gettempdir() if parent is None else parent)
+    removed = []
+    for folder in parent.glob(f"{FOLDER_PREFIX}*-*"):
+        pid = folder.name[len(FOLDER_PREFIX):].split("-", 1)[0]
+        if not pid.isdigit() or int(pid) == os.getpid() or _alive(int(pid)):
+            continue
+        try:
+            if folder.stat().st_uid != os.getuid():
+                continue
+        except OSError:
+            continue
+        shutil.rmtree(folder, ignore_errors=True)
+        removed.append(folder)
+    return removed
+
+
 class WorkerFMUs:
-    """The FMUs of one process: extracted once, instantiated once per thread."""
+    """The FMUs of one process: extracted once, instantiated once per thread.
+
+    The folder is removed by :meth:`close` (the Dask plugin's teardown, or at
+    exit); one left by a killed process is removed by the next
+    (:func:`remove_stale_folders`).
+    """
 
     def __init__(self):
-        self._root = Path(tempfile.mkdtemp(prefix="ilc-worker-"))
+        remove_stale_folders()
+        self._root = Path(tempfile.mkdtemp(prefix=f"{FOLDER_PREFIX}{os.getpid()}-"))
         self._fmus: dict[str, FMU] = {}
         self._instances: dict[tuple[str, int], CoSimulation] = {}
         self._lock = threading.RLock()
@@ -186,6 +242,14 @@ def worker_fmus() -> WorkerFMUs:
     if _FMUS is None:
         _FMUS = WorkerFMUs()
     return _FMUS
+
+
+def close_worker_fmus() -> None:
+    """Close this process's :class:`WorkerFMUs`, if any (its folder removed)."""
+    global _FMUS
+    if _FMUS is not None:
+        _FMUS.close()
+        _FMUS = None
 
 
 def run_task(task: Task, package: FMUPackage | None = None) -> Outcome:

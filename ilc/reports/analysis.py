@@ -564,21 +564,31 @@ def _hardware(doc: Document, study: HardwareStudy, figures: dict[str, str]) -> N
     cut = "no Q-filter" if study.cutoff is None else f"Q-filter {fmt(study.cutoff)} rad/s"
     doc.paragraph(
         f"Scenario `{study.scenario}` ({study.law}): the dlqr stabiliser sampled every "
-        f"{fmt(study.step * 1e3)} ms with a zero-order hold and a {study.delay}-sample delay, "
-        f"the feedforward held (interpolation 0), {cut}. The learning iterates the stored "
+        f"{fmt(study.step * 1e3)} ms with a zero-order hold and a {study.delay}-sample delay"
+        + (f" (it also feeds back its own previous output with gain "
+           f"{fmt(study.previous_output_gain, 4)}: dlqr's delay state)"
+           if study.previous_output_gain else "")
+        + f", the feedforward held (interpolation 0), {cut}. The learning iterates the stored "
         "feedforward u(t_0..t_N) exactly as u_{k+1} - u_inf = T (u_k - u_inf) + N_n n_k with "
         "T = Q (I - L G_u) (`ilc.analysis.hardware`): G_u the lifted sampled loop of the plant "
         "the law runs on, L the law's norm-optimal step as a matrix on the design model, Q "
-        "the Q-filter's matrix with its edge extension, n_k the trial's measurement noise. "
+        "the Q-filter's matrix with its edge extension, n_k the trial's measurement noise; "
+        "T is built from the loop's impulse response and the law's Riccati sweeps "
+        "(`trial_map`), no lifted matrix of four channels is formed. "
         "T is the map certified: it is square, while the error-space map I - G_u L of one "
         "motor and four error channels keeps an eigenvalue 1 whatever the law. Without a "
         "Q-filter mixing it back, u(t_N), which never acts under the hold, is a fixed mode "
         "of T that no error sees (eigenvalue 1 for a law that holds du(t_N)): T is then "
         "evaluated on u(t_0..t_{N-1}). The lifted "
         "map equals a step-by-step simulation of the sampled loop to round-off "
-        "(`tests/test_hardware_certificates.py`). The matrices are dense, so this section "
-        f"runs the same loop and law on a trial of {fmt(study.horizon)} s (N = {study.n}), "
-        "the swing scaled to the same torque; the floor does not depend on the reference.")
+        "(`tests/test_hardware_certificates.py`). "
+        + (f"Here T is the scenario's own {fmt(study.horizon)} s trial (N = {study.n}). "
+           if study.horizon == study.scenario_horizon else
+           f"This section runs the same loop and law on a trial of {fmt(study.horizon)} s "
+           f"(N = {study.n}; the eigenvalues and the floor's series cost O(N^3): `ilc "
+           f"analyze --hardware full` certifies the scenario's {fmt(study.scenario_horizon)} "
+           "s trial), the swing scaled to the same torque; the floor does not depend on the "
+           "reference."))
     rows = [[c.plant, fmt(c.rho, 4), fmt(c.norm, 4), _opt(c.weighted_rate, 4),
              _opt(c.weighted_condition), c.monotone or "none", _opt(c.floor_rms),
              _opt(c.floor_max), _opt(c.floor_max_p90)] for c in (study.design, study.plant)]
@@ -622,13 +632,14 @@ def _hardware(doc: Document, study: HardwareStudy, figures: dict[str, str]) -> N
                    ["max over the trial", _opt(p.floor_max), fmt(mx),
                     _opt(None if not p.floor_max else mx / p.floor_max)]])
         doc.paragraph(f"Measured: the mean over the last {k} of {len(study.measured_rms)} "
-                      "trials of the scenario run through the FMU (its plant, its noise "
-                      "seed).")
+                      f"trials of the scenario run through the FMU on the same "
+                      f"{fmt(study.horizon)} s trial (its plant, its noise seed).")
     if study.robust is not None:
         r = study.robust
         fails = ", ".join(r["failures"]) if r["failures"] else "none"
         doc.paragraph(
-            f"Uncertainty set: {r['samples']} plants (the nominal plant, Latin-hypercube "
+            f"Uncertainty set, on a {fmt(study.set_horizon)} s trial: {r['samples']} plants "
+            "(the nominal plant, Latin-hypercube "
             "samples and the 32 vertices of +-20 % on m1, l1, i1, i2 and m̄l·g, every one "
             f"with an unmodelled first-order actuator lag of {fmt(study.lag * 1e3)} ms), the "
             f"law and Q designed on the design model. Worst rho(T) = {fmt(r['worst_rho'], 4)} "
@@ -639,7 +650,8 @@ def _hardware(doc: Document, study: HardwareStudy, figures: dict[str, str]) -> N
     if study.trade_off:
         margins = study.trade_off[0].margin is not None
         doc.paragraph(
-            "Q-filter trade-off: the same law (its filter's order and edge handling) with "
+            f"Q-filter trade-off, on a {fmt(study.set_horizon)} s trial: the same law (its "
+            "filter's order and edge handling) with "
             "other cut-offs, on the FMU's plant: the cut-off against the convergence numbers "
             "and the predicted floor"
             + ("; the robustness margin is 1 - worst rho(T) over the nominal plant and the "

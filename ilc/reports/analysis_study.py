@@ -75,8 +75,9 @@ FLOOR_DROP = 1e-2
 #: the norm-optimal law of the default set (its trial model comes from the problem)
 NORM_OPTIMAL_LAW = {"type": "norm-optimal", "q": [1.0, 1.0, 0.1, 0.1], "r": 1e-9}
 #: what the hardware section computes: ``basic`` (certificates on the design model and the
-#: FMU's plant, predicted against measured floor, the trade-off on the FMU's plant),
-#: ``full`` (also the uncertainty set and each cut-off's robustness margin), ``none``
+#: FMU's plant, predicted against measured floor, the trade-off on the FMU's plant, all on a
+#: short trial), ``full`` (the certificates and the floor on the scenario's own trial, and the
+#: uncertainty set and each cut-off's robustness margin on a short one), ``none``
 HARDWARE_MODES = ("basic", "full", "none")
 #: Q-filter cut-offs (rad/s) of the basic trade-off curve (and the law's own)
 BASIC_CUTOFFS = (100.0, 1000.0)
@@ -901,12 +902,16 @@ def compute(experiments: list[Experiment] | None = None, run: bool = True,
     study = None
     if paper_motor and hardware != "none":
         full = hardware == "full"
-        longest = FULL_HORIZON if full else HARDWARE_HORIZON
+        # full: the certificates and the floor on the scenario's own trial, the set and the
+        # trade-off (a map per plant and cut-off) on a short one
+        short = FULL_HORIZON if full else HARDWARE_HORIZON
+        short = short if horizon is None else min(horizon, short)
         study = compute_hardware(
-            horizon=longest if horizon is None else min(horizon, longest),
+            horizon=(horizon if full else short),
             run=run, trials=HARDWARE_TRIALS if trials is None else trials,
             robust_samples=ROBUST_SAMPLES if full else 0,
-            cutoffs=TRADE_OFF_CUTOFFS if full else BASIC_CUTOFFS, margins=full, progress=say)
+            cutoffs=TRADE_OFF_CUTOFFS if full else BASIC_CUTOFFS, margins=full, progress=say,
+            set_horizon=short if full else "same")
         timings.update(study.timings)
     return AnalysisResult(parameters=params, linearization=lin, laws=laws, timings=timings,
                           hardware=study)

@@ -1,19 +1,23 @@
 """The hardware section of ``ilc analyze``: certificates of the map as it runs (issue 13).
 
-:func:`compute_hardware` builds the lifted per-trial map of a hardware
-scenario (:mod:`ilc.analysis.hardware`: zero-order hold, one-sample delay,
-the law's Q-filter and norm-optimal learning matrix, designed on the design
-model) on the design model and on the FMU's plant (the scenario's
-mismatch), predicts the noise floor from the measurement noise and the
-encoder quantisation, measures the floor in FMU runs of the same scenario,
-and (optionally) evaluates the map over the uncertainty set and the
-Q-filter trade-off.
+:func:`compute_hardware` builds the per-trial map of a hardware scenario
+(:mod:`ilc.analysis.hardware`: zero-order hold, one-sample delay, the
+controller's gain on its previous output, the law's Q-filter and
+norm-optimal step, designed on the design model) on the design model and on
+the FMU's plant (the scenario's mismatch), predicts the noise floor from
+the measurement noise and the encoder quantisation, measures the floor in
+FMU runs of the same scenario, and (optionally) evaluates the map over the
+uncertainty set and the Q-filter trade-off.
 
-The dense lifted matrices cost ``O(N^3)``: the analysis runs on a trial of
-``horizon`` seconds (default :data:`HARDWARE_HORIZON`) of the same loop and
-law, with the reference swing scaled by ``(horizon / T)^2`` so that it asks
-the motor for the same torque; the floor does not depend on the reference
-(the map is linear).  ``ci/montecarlo_hardware.py`` runs longer trials.
+The map is built from the loop's Markov parameters and the law's Riccati
+sweeps (:func:`ilc.analysis.hardware.trial_map`), so it can be the
+scenario's own 3 s trial (``horizon=None``: ``ilc analyze --hardware
+full``); its eigenvalues and the floor's series still cost ``O(N^3)``, so
+the default section runs a trial of :data:`HARDWARE_HORIZON` seconds of the
+same loop and law, with the reference swing scaled by ``(horizon / T)^2``
+so that it asks the motor for the same torque (the floor does not depend on
+the reference: the map is linear), and the uncertainty set and the
+trade-off curve run on such short trials in both modes.
 """
 
 from __future__ import annotations
@@ -37,12 +41,13 @@ from ..plant.vocabulary import INPUT_NAMES
 __all__ = ["HARDWARE_HORIZON", "FULL_HORIZON", "HARDWARE_TRIALS", "FLOOR_TRIALS",
            "TRADE_OFF_CUTOFFS",
            "HardwareCertificate", "TradeOffPoint", "HardwareStudy", "hardware_problem",
-           "hardware_loop", "law_matrices", "fmu_variation", "certificate", "trade_off",
+           "hardware_loop", "law_parts", "fmu_variation", "certificate", "trade_off",
            "compute_hardware", "measured_floor", "one_blas_thread"]
 
-#: trial length (s) of the hardware analysis (dense lifted matrices of N + 1 = T / h + 1)
+#: trial length (s) of the default hardware analysis (N + 1 = T / h + 1 samples)
 HARDWARE_HORIZON = 0.3
-#: the same for ``ilc analyze --hardware full`` and ``ci/montecarlo_hardware.py``
+#: trial length (s) of the uncertainty set and the trade-off in ``ilc analyze --hardware
+#: full`` (its certificates and floor use the scenario's own trial)
 FULL_HORIZON = 0.5
 #: trials of the FMU run that measures the floor
 HARDWARE_TRIALS = 50
@@ -175,6 +180,12 @@ class HardwareStudy:
         ``not_monotone``, ``samples`` (count).
     trade_off : list of TradeOffPoint
     timings : dict
+    set_horizon : float
+        Trial length (s) of the uncertainty set and the trade-off.
+    scenario_horizon : float
+        The scenario's own trial length (s).
+    previous_output_gain : float
+        The controller's gain on its previous output (0: states only).
     """
 
     scenario: str
@@ -194,6 +205,9 @@ class HardwareStudy:
     robust: dict | None
     trade_off: list
     timings: dict
+    set_horizon: float = 0.0
+    previous_output_gain: float = 0.0
+    scenario_horizon: float = 0.0
 
 
 def hardware_problem(key: str = "hardware", horizon: float | None = HARDWARE_HORIZON,
@@ -230,23 +244,27 @@ def hardware_loop(problem: Problem) -> hw.HardwareLoop:
     if problem.sampling.period != 1:
         raise ConfigurationError("the lifted hardware map needs the controller period equal "
                                  "to the communication step")
+    K_prev = getattr(problem.feedback, "K_prev", None)
     return hw.HardwareLoop(K=np.asarray(problem.feedback.K, float)[_MOTOR:_MOTOR + 1],
                            h=problem.step, n=problem.n_steps, delay=problem.hardware.delay,
-                           params=dict(problem.design))
+                           params=dict(problem.design),
+                           K_prev=0.0 if K_prev is None else float(K_prev[_MOTOR, _MOTOR]))
 
 
-def law_matrices(problem: Problem, Gu: np.ndarray, cutoff: float | None | str = "law"
-                 ) -> tuple[np.ndarray | None, np.ndarray]:
-    """``(Q, L)`` of the problem's law as dense matrices on the design model ``Gu``.
+def law_parts(problem: Problem, loop: hw.HardwareLoop, cutoff: float | None | str = "law"
+              ) -> tuple[np.ndarray | None, hw.NormOptimalSweep]:
+    """``(Q, step)`` of the problem's law: the Q-filter matrix and the norm-optimal step.
 
-    The law must be ``hardware-norm-optimal``: ``L = beta (G' W G + r I)^-1 G' W``
-    with ``du(t_N) = du(t_{N-1})`` (equal to the law's step: tested).
+    The law must be ``hardware-norm-optimal``; its step ``beta (G' W G + r
+    I)^-1 G' W`` with ``du(t_N) = du(t_{N-1})`` is applied by the Riccati
+    sweeps of :class:`ilc.analysis.hardware.NormOptimalSweep` on the design
+    model's loop (equal to the law's step: tested).
 
     Parameters
     ----------
     problem : Problem
-    Gu : ndarray
-        :meth:`ilc.analysis.hardware.HardwareLoop.lifted` of the design model.
+    loop : HardwareLoop
+        :func:`hardware_loop` of the problem.
     cutoff : float, None or "law"
         The Q-filter cut-off (rad/s; None: no filter; ``"law"``: the law's);
         another cut-off keeps the law's order and edge handling.
@@ -255,14 +273,15 @@ def law_matrices(problem: Problem, Gu: np.ndarray, cutoff: float | None | str = 
     if law.type != "hardware-norm-optimal":
         raise ConfigurationError(f"the hardware analysis needs the hardware-norm-optimal law, "
                                  f"got {law.type!r}")
-    L = hw.norm_optimal_gain(Gu, law.q, law.r, law.beta)
+    Phi, Bu, _, Cz = loop.closed_loop(None)
+    sweep = hw.NormOptimalSweep(Phi, Bu, Cz, law.q, law.r, loop.n, law.beta)
     if cutoff == "law" or cutoff is None:
         qf = law.q_filter if cutoff == "law" else None
     else:           # the law's filter (order, edge handling) at another cut-off
         edge = problem.law.options.get("q_edge", "odd")
         qf = QFilter(float(cutoff), problem.law.q_order, edge=edge)
     Q = None if qf is None else qf.matrix(problem.n_steps + 1, problem.step)
-    return Q, L
+    return Q, sweep
 
 
 def fmu_variation(problem: Problem, lag: float = 0.0) -> hw.PlantVariation:
@@ -281,21 +300,35 @@ def fmu_variation(problem: Problem, lag: float = 0.0) -> hw.PlantVariation:
 
 
 def _noise_var(problem: Problem) -> np.ndarray:
+    """Per-sample measurement variance of the four channels."""
     h = problem.hardware
-    return hw.noise_covariance(h.noise, h.quantum(), problem.n_steps)
+    return hw.noise_covariance(h.noise, h.quantum(), 0)
 
 
-def certificate(loop: hw.HardwareLoop, Q, L, variation: hw.PlantVariation | None,
-                noise_var: np.ndarray | None, label: str) -> HardwareCertificate:
-    """The certificate (and, with ``noise_var``, the floor) of the map on one plant."""
+def certificate(loop: hw.HardwareLoop, Q: np.ndarray | None, sweep: hw.NormOptimalSweep,
+                variation: hw.PlantVariation | None, noise_var: np.ndarray | None,
+                label: str) -> HardwareCertificate:
+    """The certificate (and, with ``noise_var``, the floor) of the map on one plant.
+
+    Parameters
+    ----------
+    loop : HardwareLoop
+    Q : ndarray or None
+        Q-filter matrix.
+    sweep : NormOptimalSweep
+        The law's step (:func:`law_parts`).
+    variation : PlantVariation or None
+        The plant (None: the design model).
+    noise_var : ndarray, shape (4,), optional
+        Per-channel measurement variance (None or zeros: no floor).
+    label : str
+    """
     floor_wanted = noise_var is not None and bool(np.any(noise_var))
-    Gu, Gn = loop.lifted(variation, noise=floor_wanted)
-    m = hw.HardwareMap(Gu, Gn, Q, L)
-    T = m.T
-    c = m.certificate(T=T)
+    m = hw.trial_map(loop, variation, sweep, Q, noise_var if floor_wanted else None)
+    c = m.certificate()
     floor = {}
     if floor_wanted and c["rho"] < 1.0:
-        floor = hw.noise_floor(m, noise_var, T=T)
+        floor = m.floor()
     return HardwareCertificate(plant=label, rho=c["rho"], norm=c["norm"],
                                weighted_rate=c["weighted_rate"],
                                weighted_condition=c["weighted_condition"],
@@ -312,17 +345,16 @@ def trade_off(problem: Problem, cutoffs: Sequence[float] = TRADE_OFF_CUTOFFS,
     ``known`` holds certificates already computed (``{cutoff: certificate}``).
     """
     loop = hardware_loop(problem)
-    Gu, _ = loop.lifted(noise=False)
     var = _noise_var(problem)
     plant = fmu_variation(problem)
     known = known or {}
     out = []
     for cut in sorted(set(cutoffs) | set(known)):
-        Q, L = law_matrices(problem, Gu, cut)
-        c = known.get(cut) or certificate(loop, Q, L, plant, var, plant.label)
+        Q, sweep = law_parts(problem, loop, cut)
+        c = known.get(cut) or certificate(loop, Q, sweep, plant, var, plant.label)
         worst_rho = worst_norm = margin = None
         if plants:
-            rc = hw.robust_certificate(loop, Q, L, plants)
+            rc = hw.robust_certificate(loop, Q, sweep, plants)
             worst_rho, worst_norm, margin = rc.worst_rho, rc.worst_norm, 1.0 - rc.worst_rho
         out.append(TradeOffPoint(cutoff=float(cut), rho=c.rho, norm=c.norm,
                                  weighted_rate=c.weighted_rate, floor_rms=c.floor_rms,
@@ -341,7 +373,8 @@ def measured_floor(problem: Problem) -> tuple[list[float], list[float]]:
 def compute_hardware(key: str = "hardware", horizon: float | None = HARDWARE_HORIZON,
                      run: bool = True, trials: int = HARDWARE_TRIALS, robust_samples: int = 0,
                      cutoffs: Sequence[float] = (), margins: bool = False, seed: int = 0,
-                     progress: Callable[[str], None] | None = None) -> HardwareStudy:
+                     progress: Callable[[str], None] | None = None,
+                     set_horizon: float | None | str = "same") -> HardwareStudy:
     """The hardware section's numbers.
 
     Parameters
@@ -349,7 +382,8 @@ def compute_hardware(key: str = "hardware", horizon: float | None = HARDWARE_HOR
     key : str
         Hardware scenario.
     horizon : float or None
-        Trial length of the analysis (None: the scenario's; dense ``O(N^3)``).
+        Trial length of the certificates, the floor and the FMU run (None:
+        the scenario's own).
     run : bool
         Measure the floor in an FMU run of ``trials`` trials.
     trials : int
@@ -365,6 +399,9 @@ def compute_hardware(key: str = "hardware", horizon: float | None = HARDWARE_HOR
     seed : int
         Of the Latin hypercube.
     progress : callable(str), optional
+    set_horizon : float, None or "same"
+        Trial length of the uncertainty set and the trade-off (``"same"``:
+        ``horizon``; None: the scenario's).
 
     Returns
     -------
@@ -372,47 +409,55 @@ def compute_hardware(key: str = "hardware", horizon: float | None = HARDWARE_HOR
     """
     with one_blas_thread():
         return _compute_hardware(key, horizon, run, trials, robust_samples, cutoffs, margins,
-                                 seed, progress or (lambda s: None))
+                                 seed, progress or (lambda s: None), set_horizon)
 
 
 def _compute_hardware(key, horizon, run, trials, robust_samples, cutoffs, margins, seed,
-                      say) -> HardwareStudy:
+                      say, set_horizon) -> HardwareStudy:
     timings: dict[str, float] = {}
     t0 = time.process_time()
     problem = hardware_problem(key, horizon, trials=trials)
     loop = hardware_loop(problem)
-    Gu, _ = loop.lifted(noise=False)
-    Q, L = law_matrices(problem, Gu)
+    Q, sweep = law_parts(problem, loop)
     var = _noise_var(problem)
     plant = fmu_variation(problem)
-    say("hardware: certificates of the per-trial map")
-    design = certificate(loop, Q, L, None, None, "design model")
-    on_plant = certificate(loop, Q, L, plant, var, plant.label)
-    timings["hardware: certificates and floors (design model, FMU plant)"] = \
-        time.process_time() - t0
+    say(f"hardware: certificates of the per-trial map ({problem.n_steps + 1} samples)")
+    design = certificate(loop, Q, sweep, None, None, "design model")
+    on_plant = certificate(loop, Q, sweep, plant, var, plant.label)
+    timings[f"hardware: certificates and floors (design model, FMU plant; "
+            f"{problem.horizon:g} s trial)"] = time.process_time() - t0
     rms = mx = None
     if run:
         say(f"hardware: {trials} trials on the FMU")
         t1 = time.process_time()
         rms, mx = measured_floor(problem)
-        timings[f"hardware: {trials} FMU trials"] = time.process_time() - t1
+        timings[f"hardware: {trials} FMU trials of {problem.horizon:g} s"] = \
+            time.process_time() - t1
+    same = isinstance(set_horizon, str)
+    set_problem = problem if same else hardware_problem(key, set_horizon, trials=trials)
+    set_loop = loop if same else hardware_loop(set_problem)
+    set_Q, set_sweep = (Q, sweep) if same else law_parts(set_problem, set_loop)
     robust = None
     if robust_samples > 0:
         say(f"hardware: uncertainty set ({robust_samples} samples and the vertices)")
         t1 = time.process_time()
         plants = hw.uncertainty_set(robust_samples, seed=seed)
-        rc = hw.robust_certificate(loop, Q, L, plants)
+        rc = hw.robust_certificate(set_loop, set_Q, set_sweep, plants)
         robust = {"samples": len(plants), "worst_rho": rc.worst_rho, "worst_norm": rc.worst_norm,
                   "worst_rho_plant": rc.worst_rho_plant, "worst_norm_plant": rc.worst_norm_plant,
-                  "failures": rc.failures, "not_monotone": len(rc.not_monotone)}
-        timings[f"hardware: uncertainty set ({len(plants)} plants)"] = time.process_time() - t1
+                  "failures": rc.failures, "not_monotone": len(rc.not_monotone),
+                  "horizon": set_problem.horizon}
+        timings[f"hardware: uncertainty set ({len(plants)} plants, "
+                f"{set_problem.horizon:g} s)"] = time.process_time() - t1
     curve: list[TradeOffPoint] = []
     if cutoffs:
         say("hardware: Q-filter trade-off")
         t1 = time.process_time()
-        own = {} if problem.law.q_cutoff is None else {float(problem.law.q_cutoff): on_plant}
-        curve = trade_off(problem, cutoffs, hw.uncertainty_set(0) if margins else (), own)
-        timings[f"hardware: trade-off ({len(cutoffs)} cut-offs)"] = time.process_time() - t1
+        own = ({} if problem.law.q_cutoff is None or not same
+               else {float(problem.law.q_cutoff): on_plant})
+        curve = trade_off(set_problem, cutoffs, hw.uncertainty_set(0) if margins else (), own)
+        timings[f"hardware: trade-off ({len(cutoffs)} cut-offs, "
+                f"{set_problem.horizon:g} s)"] = time.process_time() - t1
     law = build_law(problem)
     return HardwareStudy(
         scenario=key, law=law.describe(), horizon=problem.horizon, step=problem.step,
@@ -420,4 +465,6 @@ def _compute_hardware(key, horizon, run, trials, robust_samples, cutoffs, margin
         cutoff=None if law.q_filter is None else float(law.q_filter.cutoff),
         noise=list(problem.hardware.noise), quantum=list(problem.hardware.quantum()),
         lag=hw.LAG_TIME_CONSTANT, design=design, plant=on_plant, measured_rms=rms,
-        measured_max=mx, robust=robust, trade_off=curve, timings=timings)
+        measured_max=mx, robust=robust, trade_off=curve, timings=timings,
+        set_horizon=set_problem.horizon, previous_output_gain=loop.K_prev,
+        scenario_horizon=scenario(key).horizon)
