@@ -27,8 +27,16 @@ trials back to back, best of N for all:
   in-run velocity error is the integrator's own fixed point, so it is not compared).
   Both ILC runs are timed best of N; the figure is CPU per trial.
 
+With ``--commands`` it also times the two commands of issue 9 whose CPU must be
+simulation or little: ``ilc reproduce`` with its defaults (3 scenarios x 20 trials, T =
+3 s, h = 1 ms, verified at 1e-12, 12 figures, md + html) as a fresh process into a new
+folder, best of 3 (``ci/bench_reports.py``), and ``ilc run --scenario pd-type --trials
+2000`` (default traces) as a fresh process: its peak RSS and the share of its CPU spent in
+``TrialRunner.run_trial`` (``ci/bench_memory.py``).
+
 The native, Python and pure C outputs must agree bit for bit (printed).  No assertions:
-this is a measurement.  Usage: ``python3 ci/bench_master.py [--repeat N] [--quick]``
+this is a measurement.  Usage: ``python3 ci/bench_master.py [--repeat N] [--quick]
+[--commands]``
 """
 
 import argparse
@@ -196,6 +204,8 @@ def main(argv=None):
     p = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     p.add_argument("--repeat", type=int, default=7, help="timed runs per path (best of N)")
     p.add_argument("--quick", action="store_true", help="3 timed runs per path")
+    p.add_argument("--commands", action="store_true",
+                   help="also time ilc reproduce and ilc run --trials 2000")
     a = p.parse_args(argv)
     repeat = 3 if a.quick else a.repeat
     problem, law, u = workload()
@@ -288,6 +298,27 @@ def main(argv=None):
     print(f"  python / native {best['python'] / best['native']:.2f}; "
           f"bare fmpy / native {best['bare fmpy'] / best['native']:.2f}")
     print(f"  ({os.cpu_count()} logical CPUs; CPU time of one process, one core)")
+    if a.commands:
+        commands()
+
+
+def commands():
+    """The reproduce CPU and the simulation share of a 2000-trial run, as fresh processes."""
+    import bench_memory
+    import bench_reports
+
+    print("== commands (fresh processes, CPU = user + system of the whole process)")
+    runs = bench_reports.reproduce_cpu(3)
+    print(f"  ilc reproduce (defaults: 3 scenarios x 20 trials, T = 3 s, h = 1 ms, verified "
+          f"at 1e-12, 12 figures, md + html): best {min(runs):.2f} s of "
+          f"{', '.join(f'{v:.2f}' for v in runs)} (target <= 2 s: "
+          f"{'met' if min(runs) <= 2 else 'NOT met'})")
+    r = bench_memory.measure(2000)
+    share = r["spent"]["simulation"] / r["cpu"]
+    print(f"  ilc run --scenario pd-type --trials 2000 (T = 3 s, h = 1 ms, default traces): "
+          f"CPU {r['cpu']:.2f} s, of which simulation {r['spent']['simulation']:.2f} s "
+          f"({100 * share:.1f} %); peak RSS {r['peak_rss_mb']:.1f} MB (target <= 300 MB: "
+          f"{'met' if r['peak_rss_mb'] <= 300 else 'NOT met'})")
 
 
 if __name__ == "__main__":

@@ -12,8 +12,10 @@ Prints
   revision REV (extracted by ``git archive``, nothing in the checkout
   changes), run alternately in the same session, and the ratio;
 - the phases of one in-process run by ``time.process_time``: imports, the
-  FMU runs, the verification, the figures, the documents;
-- whether ``import ilc`` and ``ilc run`` import matplotlib.
+  FMU runs, the verification, importing matplotlib, drawing and writing the
+  figures, the documents;
+- which of matplotlib, scipy, python-control, dask, pandas ``import ilc`` and
+  ``ilc run`` import (none).
 
 Target: ``ilc reproduce`` <= 2 s CPU here.
 
@@ -50,11 +52,14 @@ def timed(name, fn):
     return wrapper
 rep.run_experiment = timed("FMU runs (60 trials)", rep.run_experiment)
 rep.verify_feedforward = timed("verification at 1e-12 (3 runs)", rep.verify_feedforward)
-rep.scenario_figures = timed("figures (incl. matplotlib import)", rep.scenario_figures)
+rep.scenario_figures = timed("figures (12: drawing, PNG)", rep.scenario_figures)
 render.Document.write = timed("documents (md, html)", render.Document.write)
 t1 = time.process_time()
+import matplotlib.figure, matplotlib.backends.backend_agg, matplotlib.ticker
+spent["import matplotlib (the figures' first use)"] = time.process_time() - t1
+t1 = time.process_time()
 cli_main(["reproduce", "--out", sys.argv[1]])
-spent["reproduce, total after import"] = time.process_time() - t1
+spent["reproduce, total after the imports"] = time.process_time() - t1
 for k, v in spent.items():
     print(f"PHASE {k}: {v:.3f}")
 """
@@ -74,9 +79,29 @@ PRELUDE = ("import sys; sys.meta_path[:] = [f for f in sys.meta_path "
 
 
 def _env() -> dict:
+    """This environment with ``ILC_FMU_DIR`` set (the build's FMUs, ``$ILC_BUILD_DIR``
+    respected, unless it is set)."""
     env = dict(os.environ)
-    env.setdefault("ILC_FMU_DIR", str(ROOT / "build" / "fmus"))
+    build = Path(env.get("ILC_BUILD_DIR", ROOT / "build"))
+    env.setdefault("ILC_FMU_DIR", str(build / "fmus"))
     return env
+
+
+def reproduce_cpu(repeat: int = 3, tree: Path = ROOT) -> list[float]:
+    """CPU seconds of ``repeat`` fresh ``ilc reproduce`` processes (defaults, new folders).
+
+    Parameters
+    ----------
+    repeat : int
+    tree : Path
+        The checkout whose package runs.
+
+    Returns
+    -------
+    list of float
+    """
+    tmp = Path(tempfile.mkdtemp(prefix="bench_reports_"))
+    return [_cpu_of(_reproduce_cmd(tree, tmp / f"out-{i}"), _env()) for i in range(repeat)]
 
 
 def _reproduce_cmd(tree: Path, out: Path) -> list[str]:
@@ -85,11 +110,16 @@ def _reproduce_cmd(tree: Path, out: Path) -> list[str]:
     return [sys.executable, "-c", code]
 
 
-def _imports_matplotlib(env, code: str) -> bool:
-    probe = code + "\nimport sys; print('matplotlib' in sys.modules)"
+HEAVY = ("matplotlib", "scipy", "control", "dask", "pandas")
+
+
+def _heavy_imports(env, code: str) -> str:
+    """Which of :data:`HEAVY` a fresh interpreter has imported after ``code``."""
+    probe = (code + "\nimport sys; print('HEAVY:' + ','.join(m for m in "
+             f"{HEAVY!r} if m in sys.modules))")
     out = subprocess.run([sys.executable, "-c", probe], env=env, check=True,
                          capture_output=True, text=True).stdout
-    return out.strip().splitlines()[-1] == "True"
+    return out.strip().splitlines()[-1].removeprefix("HEAVY:")
 
 
 def main(argv=None) -> int:
@@ -128,11 +158,12 @@ def main(argv=None) -> int:
         if line.startswith("PHASE "):
             print("  " + line[6:])
     env = _env()
-    print(f"import ilc imports matplotlib: {_imports_matplotlib(env, 'import ilc')}")
+    print(f"import ilc imports (of {', '.join(HEAVY)}): "
+          f"{_heavy_imports(env, 'import ilc') or 'none'}")
     run_code = ("import tempfile; from ilc.cli.main import main; "
                 "main(['run', '--scenario', 'pd-type', '--trials', '2', '--horizon', '0.2', "
                 "'--out', tempfile.mkdtemp(), '--quiet'])")
-    print(f"ilc run (pd-type) imports matplotlib: {_imports_matplotlib(env, run_code)}")
+    print(f"ilc run (pd-type) imports: {_heavy_imports(env, run_code) or 'none'}")
     return 0
 
 

@@ -118,10 +118,10 @@ def main(argv=None) -> int:
     keys = args.scenario or ["hardware", "hardware-noise-free"]
     plants = hw.uncertainty_set(args.samples, seed=args.seed, lag=0.0, vertices=args.vertices)
     plants[0] = hw.PlantVariation({}, 0.0, "nominal")
+    length = "the scenario's own" if args.horizon is None else f"{args.horizon:g} s"
     print(f"uncertainty set: {len(plants)} plants (+-{hw.UNCERTAINTY * 100:g} % on "
           f"{', '.join(hw.UNCERTAIN_PARAMETERS)}); lag of the linear check {args.lag * 1e3:g} ms; "
-          f"T = {'the scenario' if args.horizon is None else args.horizon} s, {args.trials} "
-          f"trials, exact sensors")
+          f"T = {length}, {args.trials} trials, exact sensors")
     summary = []
     for key in keys:
         t0 = time.process_time()

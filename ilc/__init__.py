@@ -20,6 +20,10 @@ specs, equations), :mod:`ilc.fmi` (build, open and linearise the FMUs),
 problem, scenarios, runs), :mod:`ilc.reports` (renderer, reproduction,
 analysis report), :mod:`ilc.batch` (plans, Dask workers, the results store) and
 :mod:`ilc.cli`.
+
+``import ilc`` imports neither scipy nor matplotlib: the laws and analyses
+that need scipy (``ilc.NormOptimal``, the lifted models) load on first use,
+matplotlib where a figure is drawn.
 """
 
 from .batch import Plan, load_plan, run_batch
@@ -44,7 +48,6 @@ from .laws import (
     Gain,
     LearningLaw,
     LiftedParts,
-    NormOptimal,
     P,
     PaperSteps,
     PreviousCycle,
@@ -66,3 +69,16 @@ __all__ = ["Plan", "load_plan", "run_batch", "Experiment", "LawConfig", "Problem
            "CurrentCycle", "PreviousCycle", "Combined", "PaperSteps", "Repeat", "NormOptimal",
            "ILCError", "ConfigurationError", "FMUError", "BuildError", "SolverError",
            "__version__"]
+
+
+def __getattr__(name):
+    if name == "NormOptimal":   # its module imports scipy: loaded on first use
+        from .laws import NormOptimal
+
+        globals()[name] = NormOptimal
+        return NormOptimal
+    raise AttributeError(f"module {__name__!r} has no attribute {name!r}")
+
+
+def __dir__():
+    return sorted(set(globals()) | set(__all__))

@@ -161,7 +161,9 @@ def short_law(**kw):
 def test_the_first_node_is_learnt_and_the_iteration_contracts():
     p, model, law = short_law(q=[1.0, 0.0, 1e-4, 0.0], r=1e-9, beta=0.5,
                               q_filter=QFilter(300.0))
-    assert model.loop_radius < 1                       # the implemented delayed loop is stable
+    # the implemented delayed loop (K_prev on the pending output included) is stable, not
+    # at 1 to round-off: the free wheel's eigenvalues 1 are outside the loop
+    assert model.loop_radius < 0.99 and list(model.loop_states) == [0, 2, 4]
     e = np.zeros((model.n, 4))
     e[0, 0] = 1e-6                                     # only e(t1)
     assert law.step(e)[0] != 0                         # u(t0) is driven by e(t1)
@@ -179,6 +181,7 @@ def test_the_delayed_model_is_the_runner_s_loop():
     ideal actuator: friction is not in the learning model (the law learns it as a disturbance)."""
     p = ilc.scenario("hardware-noise-free").replace(horizon=0.2, mismatch={},
                                                     **{"hardware.actuator": False}).resolve()
+    assert p.feedback.has_previous_output           # the dlqr's gain on the delay state
     model = SampledDelayedModel(p.design, p.step, p.n_steps, p.feedback, delay=1)
     du = 1e-6 * np.sin(np.arange(p.t.size) * 0.3)
     with ilc.experiment.run.make_runner(p) as runner:

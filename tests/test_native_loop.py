@@ -32,6 +32,8 @@ X0 = [0.05, -0.1, 0.2, 1.0]
 FEEDBACK = Gain([[80.0, 5.0, 400.0, 0.0], [0.0, 80.0, -3.0, 400.0]], rate=0.8)
 #: a gain the 1 ms sampling keeps stable, with cross terms and a zero entry
 SAMPLED = Gain([[8.0, 0.5, 1.0, 0.0], [0.0, 2.0, -0.1, 0.5]], rate=0.8)
+#: the same with a gain on the controller's previous output, cross-coupled, one entry zero
+SAMPLED_PREV = Gain(SAMPLED.K, rate=0.8, K_prev=[[0.3, -0.2], [0.0, 0.15]])
 ENCODER = 2 * np.pi / 4096
 
 
@@ -114,6 +116,24 @@ def test_sampled_controller_bitwise_with_noise(sampling):
                               placement="master", interpolation=0, sampling=sampling))
 
 
+@pytest.mark.fmu
+@pytest.mark.parametrize("sampling", [
+    SampledFeedback(),
+    SampledFeedback(period=1, delay=1),
+    SampledFeedback(period=3, delay=0, quantum=(ENCODER, ENCODER, 0.0, 0.0)),
+    SampledFeedback(period=2, delay=1, quantum=(ENCODER, 2 * np.pi / 1024, 1e-3, 0.0)),
+])
+def test_previous_output_gain_bitwise_with_noise(sampling):
+    """K_prev != 0: c_i = w K e_i - K_prev c_{i-1}, c_{i-1} the previous *sample*'s output."""
+    noise = np.random.default_rng(8).normal(0.0, [1e-4, 1e-4, 1e-3, 1e-2], (T.size, 4))
+    out = both_loops(fmu_path(PLANT), noise=noise, feedback=SAMPLED_PREV, placement="master",
+                     interpolation=0, sampling=sampling)
+    assert_bitwise(out)
+    plain = both_loops(fmu_path(PLANT), noise=noise, feedback=SAMPLED, placement="master",
+                       interpolation=0, sampling=sampling, trials=1)
+    assert not np.array_equal(plain["native"][0].tau, out["native"][0].tau)   # K_prev acts
+
+
 def quantised(y, q):
     return np.where(q > 0, np.floor(y / np.where(q > 0, q, 1.0) + 0.5) * q, y)
 
@@ -192,6 +212,10 @@ def test_third_fmu_sampled_bitwise(oscillator):
     assert_bitwise(both_loops(oscillator, noise=noise, feedback=FEEDBACK, placement="master",
                               interpolation=2,
                               sampling=SampledFeedback(period=4, delay=1, quantum=(1e-3,) * 4)))
+    prev = Gain(FEEDBACK.K, FEEDBACK.rate, K_prev=[[0.2, 0.1], [-0.1, 0.3]])
+    assert_bitwise(both_loops(oscillator, noise=noise, feedback=prev, placement="master",
+                              interpolation=2,
+                              sampling=SampledFeedback(period=4, delay=0, quantum=(1e-3,) * 4)))
 
 
 def test_third_fmu_receives_the_derivative_orders(oscillator):

@@ -101,7 +101,7 @@ int ilc_trial_sampled(void *const functions[4], void *component, size_t n_steps,
         || ctl->period < 1 || ctl->delay < 0 || ctl->delay > 1)
         return fail(failure, fmi2Error, ILC_FAILED_ARGUMENTS, -1);
     double held[ILC_MAX_CHANNELS] = {0.0}, pending[ILC_MAX_CHANNELS] = {0.0};
-    double ym[ILC_MAX_CHANNELS];
+    double ym[ILC_MAX_CHANNELS], fresh[ILC_MAX_CHANNELS];
 
     int s = api.get_real(c, vr_out, n_out, outputs);
     if (s > fmi2Warning) return fail(failure, s, ILC_FAILED_READ, -1);
@@ -113,6 +113,8 @@ int ilc_trial_sampled(void *const functions[4], void *component, size_t n_steps,
             for (size_t j = 0; j < n_meas; j++)
                 ym[j] = measured(y[j], ctl->quantum ? ctl->quantum[j] : 0.0,
                                  noise ? noise + j : NULL);
+            /* the previous sample's output: pending under the delay, else the held one */
+            const double *last = ctl->delay ? pending : held;
             for (size_t k = 0; k < n_in; k++) {
                 const double *gain = ctl->gain + k * n_meas;
                 double u = 0.0;
@@ -120,11 +122,26 @@ int ilc_trial_sampled(void *const functions[4], void *component, size_t n_steps,
                 for (size_t j = 0; j < n_meas; j++)
                     if (gain[j] != 0.0) u += gain[j] * (r[j] - ym[j]);
                 u *= ctl->weight[i];
+                if (ctl->previous_gain) {
+                    const double *prev = ctl->previous_gain + k * n_in;
+                    double p = 0.0;
+                    int any = 0;
+                    for (size_t l = 0; l < n_in; l++)
+                        if (prev[l] != 0.0) {
+                            p += prev[l] * last[l];
+                            any = 1;
+                        }
+                    if (any) u -= p;
+                }
+                fresh[k] = u;
+            }
+            /* every channel's new output is computed from the old ones before any moves */
+            for (size_t k = 0; k < n_in; k++) {
                 if (ctl->delay) {
                     held[k] = pending[k];
-                    pending[k] = u;
+                    pending[k] = fresh[k];
                 } else {
-                    held[k] = u;
+                    held[k] = fresh[k];
                 }
             }
         }

@@ -4,8 +4,9 @@
 
 #include <stddef.h>
 
-/* bumped whenever a signature or a structure below changes */
-#define ILC_TRIAL_LOOP_VERSION 1
+/* bumped whenever a signature or a structure below changes (2: previous_gain appended to
+ * IlcSampledController; a version-1 library reads the structure's first fields only) */
+#define ILC_TRIAL_LOOP_VERSION 2
 /* most inputs and measured outputs of the sampled controller */
 #define ILC_MAX_CHANNELS 16
 
@@ -25,9 +26,12 @@ typedef struct {
     long step;  /* the step index, -1 before the first step */
 } IlcTrialFailure;
 
-/* A linear sampled controller u_k = weight(t_i) sum_j gain[k][j] (reference_j - measured_j),
- * computed every `period` communication steps, held in between (zero-order hold), and applied
- * one controller sample later when `delay` is 1 (0 before the first computation). */
+/* A linear sampled controller
+ *     c_k = weight(t_i) sum_j gain[k][j] (reference_j - measured_j)
+ *           - sum_l previous_gain[k][l] c'_l,
+ * c' its output of the previous controller sample (0 before the first), computed every
+ * `period` communication steps, held in between (zero-order hold), and applied one controller
+ * sample later when `delay` is 1 (0 before the first computation). */
 typedef struct {
     size_t n_measured;       /* the first n_measured outputs are fed back */
     const double *gain;      /* n_in x n_measured, row-major */
@@ -37,6 +41,7 @@ typedef struct {
     const double *noise;     /* nodes x n_measured measurement noise, or NULL */
     int period;              /* communication steps per controller sample, >= 1 */
     int delay;               /* 0 or 1 controller samples */
+    const double *previous_gain; /* n_in x n_in, row-major, or NULL (none; since version 2) */
 } IlcSampledController;
 
 int ilc_trial_loop_version(void);

@@ -22,6 +22,7 @@ from __future__ import annotations
 
 from collections.abc import Callable
 from dataclasses import dataclass
+from types import SimpleNamespace
 from typing import TYPE_CHECKING, Any
 
 import numpy as np
@@ -29,7 +30,7 @@ from numpy.typing import ArrayLike
 
 from ..errors import ConfigurationError
 from ..plant.vocabulary import Actuation
-from .lifted import expm_stack
+from .expm import expm_stack
 
 if TYPE_CHECKING:   # the laws import the analysis: no import of them at run time
     import control
@@ -55,6 +56,19 @@ def zoh(A, B, h: float) -> tuple[np.ndarray, np.ndarray]:
 
 def _rho(M) -> float:
     return float(np.max(np.abs(np.linalg.eigvals(M)))) if np.size(M) else 0.0
+
+
+def _loop_matrix(Ad, Bd, K, w, K_prev=None, delay=0) -> np.ndarray:
+    """The sampled loop ``c_i = w K e_i - K_prev c_{i-1}`` (applied at ``i + delay``).
+
+    ``Ad - w Bd K`` without ``K_prev`` and delay; otherwise the state is
+    augmented by the controller's previous output (the pending one with a delay).
+    """
+    if delay == 0 and (K_prev is None or not np.any(K_prev)):
+        return Ad - w * Bd @ K
+    Kc = np.zeros((Bd.shape[1],) * 2) if K_prev is None else np.asarray(K_prev, float)
+    top = [Ad, Bd] if delay else [Ad - w * Bd @ K, -Bd @ Kc]
+    return np.block([top, [-w * K, -Kc]])
 
 
 def gain_weights(rate: float, horizon: float) -> list[float]:
@@ -91,6 +105,20 @@ def _actuated_gain(sys, gain, actuation) -> tuple[np.ndarray, np.ndarray, np.nda
     return A, B, act.restrict(K), rate
 
 
+def _previous_gain(gain, B, actuation) -> np.ndarray | None:
+    """The actuated block of a Gain's ``K_prev`` (None: none, or a bare matrix ``K``)."""
+    Kc = getattr(gain, "K_prev", None)
+    if Kc is None or not np.any(Kc):
+        return None
+    Kc = np.asarray(Kc, float)
+    if Kc.shape == (B.shape[1],) * 2:
+        return Kc
+    act = model_actuation(SimpleNamespace(B=B)) if actuation is None \
+        else Actuation.parse(actuation)
+    ch = list(act.channels)
+    return act.check_gain("feedback gain K_prev", Kc)[np.ix_(ch, ch)]
+
+
 @dataclass(frozen=True)
 class LoopStability:
     """The criterion at one step: the worst gain weight's numbers.
@@ -119,7 +147,8 @@ class LoopStability:
 
 def loop_stability(A: ArrayLike, B: ArrayLike, K: ArrayLike, rate: float, h: float,
                    horizon: float = 0.0,
-                   discrete: tuple[np.ndarray, np.ndarray] | None = None) -> LoopStability:
+                   discrete: tuple[np.ndarray, np.ndarray] | None = None,
+                   K_prev: ArrayLike | None = None, delay: int = 0) -> LoopStability:
     """Evaluate the criterion of the module docstring for the actuated gain ``K`` at ``h``.
 
     Parameters
@@ -138,6 +167,12 @@ def loop_stability(A: ArrayLike, B: ArrayLike, K: ArrayLike, rate: float, h: flo
         Trial length ``T`` (for the gain weights and the margin; 0: none).
     discrete : (ndarray, ndarray), optional
         ``zoh(A, B, h)`` when already computed (scans over gains at one step).
+    K_prev : array_like, shape (m, m), optional
+        The controller's gain on its previous output, ``c_i = lambda K e_i -
+        K_prev c_{i-1}`` (:class:`~ilc.laws.operators.Gain`); the continuous
+        loop compared against is ``K``'s alone.
+    delay : {0, 1}, optional
+        Controller samples between a measurement and its output.
 
     Returns
     -------
@@ -150,7 +185,7 @@ def loop_stability(A: ArrayLike, B: ArrayLike, K: ArrayLike, rate: float, h: flo
     for w in gain_weights(rate, horizon):
         poles = np.linalg.eigvals(A - w * B @ K)
         rho_c = float(np.max(np.abs(np.exp(poles * h))))
-        rho = _rho(Ad - w * Bd @ K)
+        rho = _rho(_loop_matrix(Ad, Bd, K, w, K_prev, delay))
         allowed = max(1.0, rho_c) * (1.0 + margin)
         if worst is None or rho / allowed > worst.rho / worst.allowed:
             worst = LoopStability(h, rho <= allowed, rho, allowed, w,
@@ -200,7 +235,8 @@ def largest_step(ok: Callable[[float], bool], h_max: float, rtol: float = 1e-6,
 
 
 def critical_step(sys: control.StateSpace, gain: Gain | ArrayLike, horizon: float = 0.0,
-                  actuation: Actuation | str | None = None, h_max: float = 1.0) -> float:
+                  actuation: Actuation | str | None = None, h_max: float = 1.0,
+                  delay: int = 0) -> float:
     """Largest step at which the sampled loop is as stable as the continuous one.
 
     Parameters
@@ -216,6 +252,8 @@ def critical_step(sys: control.StateSpace, gain: Gain | ArrayLike, horizon: floa
         Default: from the model's inputs.
     h_max : float
         Largest step considered.
+    delay : {0, 1}, optional
+        Controller samples between a measurement and its output.
 
     Returns
     -------
@@ -223,12 +261,14 @@ def critical_step(sys: control.StateSpace, gain: Gain | ArrayLike, horizon: floa
         The critical step (0 if the loop is unstable at every step).
     """
     A, B, K, rate = _actuated_gain(sys, gain, actuation)
-    return largest_step(lambda h: loop_stability(A, B, K, rate, h, horizon).stable, h_max)
+    Kc = _previous_gain(gain, B, actuation)
+    return largest_step(lambda h: loop_stability(A, B, K, rate, h, horizon, K_prev=Kc,
+                                                 delay=delay).stable, h_max)
 
 
 def sampled_loop_radius(sys: control.StateSpace, gain: Gain | ArrayLike, h: float,
-                        horizon: float = 0.0, actuation: Actuation | str | None = None
-                        ) -> dict[str, Any]:
+                        horizon: float = 0.0, actuation: Actuation | str | None = None,
+                        delay: int = 0) -> dict[str, Any]:
     """Spectral radius of the current-cycle feedback sampled at step ``h``.
 
     Parameters
@@ -244,6 +284,9 @@ def sampled_loop_radius(sys: control.StateSpace, gain: Gain | ArrayLike, h: floa
         Trial length ``T`` (for the gain weights).
     actuation : Actuation or str, optional
         Default: from the model's inputs.
+    delay : {0, 1}, optional
+        Controller samples between a measurement and its output (the loop
+        then carries the pending output, and a Gain's ``K_prev``).
 
     Returns
     -------
@@ -254,8 +297,9 @@ def sampled_loop_radius(sys: control.StateSpace, gain: Gain | ArrayLike, h: floa
     """
     A, B, K, rate = _actuated_gain(sys, gain, actuation)
     Ad, Bd = zoh(A, B, float(h))
+    Kc = _previous_gain(gain, B, actuation)
     weights = gain_weights(rate, horizon)
-    rhos = [_rho(Ad - w * Bd @ K) for w in weights]
+    rhos = [_rho(_loop_matrix(Ad, Bd, K, w, Kc, delay)) for w in weights]
     poles = np.linalg.eigvals(A - weights[-1] * B @ K)
     return {"rho": max(rhos), "rho_by_weight": dict(zip(weights, rhos, strict=True)),
             "continuous_poles": poles,
@@ -332,7 +376,8 @@ def _distinct(a: float, b: float) -> tuple[str, str]:
 
 
 def check_sampled_loop(sys: control.StateSpace, gain: Gain | ArrayLike, step: float,
-                       horizon: float = 0.0, actuation: Actuation | str | None = None) -> float:
+                       horizon: float = 0.0, actuation: Actuation | str | None = None,
+                       delay: int = 0) -> float:
     """Refuse a sampled current-cycle loop that is unstable at its step.
 
     Parameters
@@ -347,6 +392,9 @@ def check_sampled_loop(sys: control.StateSpace, gain: Gain | ArrayLike, step: fl
         Trial length.
     actuation : Actuation or str, optional
         Default: from the model's inputs.
+    delay : {0, 1}, optional
+        Controller samples between a measurement and its output (with the
+        Gain's ``K_prev``, the loop that runs).
 
     Returns
     -------
@@ -360,9 +408,10 @@ def check_sampled_loop(sys: control.StateSpace, gain: Gain | ArrayLike, step: fl
         allowed, the continuous loop's fastest pole and the critical step.
     """
     A, B, K, rate = _actuated_gain(sys, gain, actuation)
-    res = loop_stability(A, B, K, rate, float(step), horizon)
+    res = loop_stability(A, B, K, rate, float(step), horizon,
+                         K_prev=_previous_gain(gain, B, actuation), delay=delay)
     if not res.stable:
-        h_max = critical_step(sys, gain, horizon, actuation)
+        h_max = critical_step(sys, gain, horizon, actuation, delay=delay)
         rho, allowed = _distinct(res.rho, res.allowed)
         raise ConfigurationError(
             f"sampled feedback is unstable at step h={step:g} s: the discretised loop "
@@ -371,4 +420,4 @@ def check_sampled_loop(sys: control.StateSpace, gain: Gain | ArrayLike, step: fl
             f"{res.fastest_pole:.4g} rad/s, and sampling needs h <= {h_max:.4g} s (the "
             f"critical step). Put this feedback inside the ClosedLoop FMU "
             f"(placement='fmu') or lower the gains")
-    return sampled_loop_radius(sys, gain, step, horizon, actuation)["rho"]
+    return sampled_loop_radius(sys, gain, step, horizon, actuation, delay)["rho"]

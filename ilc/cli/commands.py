@@ -10,7 +10,7 @@ from ..batch.coordinator import run_batch
 from ..batch.store import Store
 from ..errors import EXIT_STOPPED, ConfigurationError, Terminated
 from ..experiment.config import Experiment, experiment_fmu, load_experiment
-from ..experiment.metrics import summary, trial_metrics
+from ..experiment.metrics import summary
 from ..experiment.run import ExperimentResult, build_law, run_experiment
 from ..experiment.scenarios import scenario
 from ..experiment.traces import TRACE_FORMATS, TraceWriter
@@ -20,10 +20,7 @@ from ..laws.record import TraceSelection
 from ..master.loop import RunResult
 from ..master.native import default_loop
 from ..plant.vocabulary import MODEL_NAMES
-from ..reports.analysis import analyze
-from ..reports.demo import run_demo
 from ..reports.progress import trial_printer
-from ..reports.reproduce import reproduce
 from .results import PathRewritingStream, ResultFolder, signals_deferred
 
 __all__ = ["cmd_build_fmu", "cmd_fmu", "cmd_demo", "cmd_run", "cmd_reproduce", "cmd_analyze",
@@ -110,6 +107,8 @@ def cmd_demo(args) -> int:
     """A short ILC demo on the ClosedLoop FMU, with a plot."""
     if args.trials < 1:
         raise ConfigurationError(f"--trials must be positive, got {args.trials}")
+    from ..reports.demo import run_demo  # each report's modules load with its command
+
     folder = ResultFolder(args.out, "demo", args.force, ("demo.png", "demo.txt"),
                           legacy=("demo.txt",))
     with _written_or_discarded(folder), \
@@ -151,16 +150,11 @@ def cmd_run(args) -> int:
     printer = None if args.quiet else trial_printer(exp.name, exp.trials)
     traces = TraceWriter(folder.path / trace_file, args.format)   # the kept trials, streamed
 
-    def progress(rec):
-        completed.append(trial_metrics(rec, tuple(exp.target), problem.error_channels))
-        if printer is not None:
-            printer(rec)
-
     try:
         folder.write_json("config.json", exp.to_dict())
         with default_loop(getattr(args, "trial_loop", None)):
-            res = run_experiment(problem, progress=progress, law=law,
-                                 keep_traces=keep, trace_sink=traces.add)
+            res = run_experiment(problem, progress=printer, law=law, keep_traces=keep,
+                                 trace_sink=traces.add, metrics=completed)
     except KeyboardInterrupt as exc:
         with signals_deferred():
             if completed:
@@ -238,6 +232,8 @@ class _written_or_discarded:
 def cmd_reproduce(args) -> int:
     """Run the paper's three scenarios (20 trials, T = 3 s, 1 ms steps) through the
     ClosedLoop FMU and write the figures, Table 2 and the report."""
+    from ..reports.reproduce import reproduce
+
     folder = ResultFolder(args.out, "reproduce", args.force,
                           ("report.md", "report.html", "summary.json"),
                           legacy=("report.md", "summary.json"))
@@ -316,6 +312,8 @@ def cmd_analyze(args) -> int:
     NAME analyses that one experiment instead; the other options override it.
     Writes report.md, report.html, PNG figures and analysis.json into --out.
     """
+    from ..reports.analysis import analyze  # the analyses import scipy: only this command
+
     say = None if args.quiet else (lambda s: print(f"[analyze] {s}", flush=True))
     overrides = {k: getattr(args, k) for k in ("trials", "horizon", "step")}
     experiments = None

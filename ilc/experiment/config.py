@@ -87,7 +87,6 @@ from ..fmi.access3 import read_model_any
 from ..fmi.build import fmu_path
 from ..fmi.interpolation import ORDERS
 from ..laws.base import law_class
-from ..laws.hardware import delayed_dlqr
 from ..master.runner import ACTUATOR_TORQUE_LIMIT, PLACEMENTS, TOLERANCE_RANGE, time_grid
 from ..plant.vocabulary import (
     ACTUATOR_SWITCH,
@@ -736,6 +735,8 @@ def resolve(exp: Experiment) -> Problem:
         fmu_params[ACTUATOR_SWITCH] = 1.0
         fmu_params[ACTUATOR_TORQUE_LIMIT] = float(hw.motor_torque_limit)
     if hw is not None and law.feedback == "lqr":
+        from ..laws.hardware import delayed_dlqr  # imports scipy: only for the rig's loop
+
         feedback = delayed_dlqr(design, hw.sample_period, hw.delay, law.lqr_q, law.lqr_r)
     else:
         feedback = feedback_gain(law, design, exp.step if exp.placement == "master" else None)

@@ -8,11 +8,12 @@ wheel (2, 4), i.e. the columns of ``TrialRecord.error``.
 from __future__ import annotations
 
 from collections.abc import Iterable, Sequence
-from dataclasses import asdict, dataclass
+from dataclasses import dataclass
 
 import numpy as np
 
 from ..laws.record import TrialRecord
+from ..master.loop import column_max_abs
 from ..plant.vocabulary import ERROR_NAMES, ERROR_UNITS, N_STATES
 
 __all__ = ["ERROR_NAMES", "ERROR_UNITS", "TrialMetrics", "trial_metrics", "error_history",
@@ -44,7 +45,9 @@ class TrialMetrics:
 
     def to_dict(self) -> dict:
         """JSON-ready dict."""
-        return {k: (list(v) if isinstance(v, tuple) else v) for k, v in asdict(self).items()}
+        return {"trial": self.trial, "max_abs_error": list(self.max_abs_error),
+                "rms_error": list(self.rms_error), "max_tau": list(self.max_tau),
+                "reached": self.reached}
 
 
 def trial_metrics(record: TrialRecord, tolerance=None, channels=(0, 1, 2, 3)) -> TrialMetrics:
@@ -60,14 +63,14 @@ def trial_metrics(record: TrialRecord, tolerance=None, channels=(0, 1, 2, 3)) ->
         the wheel free).
     """
     e = record.error
-    m = np.max(np.abs(e), axis=0)
+    m = column_max_abs(e)
     reached = None
     if tolerance is not None:
         pos, vel = tolerance
         reached = bool(all(m[c] <= (pos if c < 2 else vel) for c in channels))
     return TrialMetrics(trial=int(record.trial), max_abs_error=tuple(map(float, m)),
                         rms_error=tuple(map(float, np.sqrt(np.mean(e**2, axis=0)))),
-                        max_tau=tuple(map(float, np.max(np.abs(record.tau), axis=0))),
+                        max_tau=tuple(map(float, column_max_abs(record.tau))),
                         reached=reached)
 
 

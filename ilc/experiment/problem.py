@@ -11,11 +11,10 @@ from __future__ import annotations
 
 from dataclasses import dataclass
 from types import SimpleNamespace
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 import numpy as np
 
-from ..analysis.lifted import TrialModel
 from ..analysis.sampled import check_sampled_loop, gain_weights, zoh
 from ..errors import ConfigurationError
 from ..laws.operators import Gain
@@ -23,6 +22,9 @@ from ..master.loop import DivergenceGuard
 from ..master.runner import SampledFeedback
 from ..plant.model import jacobian, upright_model
 from ..plant.vocabulary import N_STATES, Actuation
+
+if TYPE_CHECKING:   # the lifted model imports scipy: only when a trial model is built
+    from ..analysis.lifted import TrialModel
 
 __all__ = ["Problem", "frozen_array", "GROWTH_LIMIT", "continuous_loop_growth"]
 
@@ -219,7 +221,8 @@ class Problem:
         dict or None
             ``Ad``, ``Bd``: the upright linearisation of the design model
             (4 states, the motor torque as input) held over one controller
-            period; ``K`` (1x4): ``c = K (r - y_meas)`` on the motor; ``period_s``,
+            period; ``K`` (1x4), ``K_prev`` (1x1): ``c_i = K (r_i - y_meas_i) -
+            K_prev c_{i-1}`` on the motor; ``period_s``,
             ``step``, ``delay`` (samples), ``quantum`` (4 encoder steps, 0:
             exact), ``noise_sigma`` (4 standard deviations).
         """
@@ -230,6 +233,7 @@ class Problem:
         Ad, Bd = zoh(A, B, hw.sample_period)
         motor = self.actuation.channels[0]
         return {"Ad": Ad, "Bd": Bd, "K": np.array(self.feedback.K[motor:motor + 1]),
+                "K_prev": np.array(self.feedback.K_prev[motor:motor + 1, motor:motor + 1]),
                 "period_s": float(hw.sample_period), "step": self.step, "delay": int(hw.delay),
                 "quantum": np.array(hw.quantum()), "noise_sigma": np.array(hw.noise, float)}
 
@@ -296,6 +300,8 @@ class Problem:
         TrialModel
             With the problem's step, steps, placement, interpolation and actuation.
         """
+        from ..analysis.lifted import TrialModel
+
         fb = self.feedback if feedback == "problem" else feedback
         return TrialModel(upright_model(self.design, self.actuation), self.step, self.n_steps,
                           fb, self.placement, self.interpolation, actuation=self.actuation)
@@ -309,9 +315,11 @@ class Problem:
         fb = self.feedback if feedback == "problem" else feedback
         if self.placement != "master" or fb is None:
             return None
+        hw = self.hardware    # the rig's controller: its own period and delay (and K_prev)
+        step, delay = (self.step, 0) if hw is None else (float(hw.sample_period), int(hw.delay))
         try:
             return check_sampled_loop(upright_model(self.design, self.actuation), fb,
-                                      self.step, self.horizon, self.actuation)
+                                      step, self.horizon, self.actuation, delay)
         except ConfigurationError as exc:
             raise ConfigurationError(f"{self.name}: {exc}") from None
 

@@ -97,7 +97,7 @@ class ExperimentResult:
 def run_experiment(experiment: Experiment | Problem, progress=None,
                    law: LearningLaw | None = None, time_limit: float | None = None,
                    fmu_path=None, instance=None, keep_traces: str | TraceSelection | None = None,
-                   trace_sink=None) -> ExperimentResult:
+                   trace_sink=None, metrics: list | None = None) -> ExperimentResult:
     """Run an experiment (or a resolved problem) on its FMU.
 
     Parameters
@@ -123,6 +123,11 @@ def run_experiment(experiment: Experiment | Problem, progress=None,
         Receives the kept records instead of ``run.records`` (e.g. a
         :class:`ilc.experiment.traces.TraceWriter`'s ``add``: traces streamed
         to disk).
+    metrics : list, optional
+        Receives each trial's :class:`TrialMetrics` as the trial completes,
+        before ``progress`` is called (the result's ``metrics`` is this list):
+        a caller that must keep the metrics of an interrupted run reads them
+        here instead of computing them again.
 
     Returns
     -------
@@ -143,7 +148,7 @@ def run_experiment(experiment: Experiment | Problem, progress=None,
     problem.check_sampled_loop(law.feedback)
     e = problem.experiment
     selection = TraceSelection.parse(keep_traces)      # a bad selection fails before the FMU
-    metrics = []
+    metrics = [] if metrics is None else metrics
 
     def on_trial(rec):
         metrics.append(trial_metrics(rec, tuple(e.target), problem.error_channels))
@@ -167,8 +172,8 @@ def _rig(problem: Problem) -> dict:
             "measure": problem.measure}
 
 
-def verify_feedforward(problem: Problem, u_ff: ArrayLike, tolerance: float = 1e-12
-                       ) -> list[float]:
+def verify_feedforward(problem: Problem, u_ff: ArrayLike, tolerance: float = 1e-12,
+                       instance=None) -> list[float]:
     """Max |Error 1..4| of one trial of ``u_ff`` re-simulated at a tight tolerance.
 
     The problem's current-cycle feedback is active, as during learning: this
@@ -182,12 +187,15 @@ def verify_feedforward(problem: Problem, u_ff: ArrayLike, tolerance: float = 1e-
         The feedforward to check (e.g. ``run.u_next`` or a record's ``u_ff``).
     tolerance : float, optional
         FMU integrator relative tolerance of the check.
+    instance : CoSimulation, optional
+        An instance of the problem's FMU to reuse (reset first; see
+        :func:`make_runner`).
 
     Returns
     -------
     list of 4 floats
         ``max_t |Error j|`` for Errors 1-4.
     """
-    with make_runner(problem, tolerance=tolerance) as runner:
+    with make_runner(problem, tolerance=tolerance, instance=instance) as runner:
         rec = runner.run_trial(u_ff, problem.reference, problem.disturbance_signal(1))
     return np.max(np.abs(rec.error), axis=0).tolist()

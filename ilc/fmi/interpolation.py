@@ -13,7 +13,6 @@ from __future__ import annotations
 import functools
 
 import numpy as np
-import scipy.sparse as sp
 
 from ..errors import ConfigurationError
 
@@ -23,11 +22,43 @@ __all__ = ["ORDERS", "input_stencil", "input_polynomials"]
 ORDERS = (0, 1, 2)
 
 
+class _Rows:
+    """A stencil with the same few consecutive columns per row: row ``i`` weighs
+    ``u[start_i + j]`` by ``weights[i, j]``.
+
+    Its product with dense node samples is the CSR product's arithmetic, term for term
+    and in the same order (bit for bit), without importing scipy: the master needs only
+    the dense product, the lifted model the sparse matrix (:meth:`tocsr`).
+    """
+
+    def __init__(self, starts, weights, n_cols: int):
+        self.starts = np.asarray(starts, dtype=np.intp)
+        self.weights = np.asarray(weights, dtype=float)   # (rows, columns per row)
+        self.shape = (len(self.starts), int(n_cols))
+
+    def __matmul__(self, u):
+        u = np.asarray(u, dtype=float)
+        out = np.zeros((self.shape[0],) + u.shape[1:])
+        for j in range(self.weights.shape[1]):   # sum = 0, then sum += w_j u_j, as CSR does
+            w = self.weights[:, j].reshape((-1,) + (1,) * (u.ndim - 1))
+            out += w * u[self.starts + j]
+        return out
+
+    def tocsr(self):
+        import scipy.sparse as sp  # slow to import: only the lifted model builds matrices
+
+        n, k = self.weights.shape
+        cols = (self.starts[:, None] + np.arange(k)[None, :]).ravel()
+        return sp.csr_matrix((self.weights.ravel(), cols, np.arange(n + 1) * k),
+                             shape=self.shape)
+
+
 @functools.lru_cache(maxsize=16)   # the master asks for the same grid every trial
 def _stencil(n_nodes: int, h: float, order: int):
     """The stencils with integer weights and their divisors: ``b = Wb u / db``, ``c = Wc u / dc``.
 
-    Cached: callers must not modify the matrices returned.
+    Cached: callers must not modify the stencils returned (:class:`_Rows`; ``tocsr()``
+    gives the sparse matrix).
 
     Dividing after the integer-weighted sum keeps the differences of nearby
     samples exact to rounding (weights like ``4 / (2 h)`` would not).
@@ -37,23 +68,20 @@ def _stencil(n_nodes: int, h: float, order: int):
         raise ConfigurationError(f"need at least two nodes, got {n_nodes}")
     if order not in ORDERS:
         raise ConfigurationError(f"interpolation order must be 0, 1 or 2, got {order!r}")
-    Sa = sp.eye(n, n + 1, format="csr")
-    zero = sp.csr_matrix((n, n + 1))
+    steps = np.arange(n)
+    Sa = _Rows(steps, np.ones((n, 1)), n + 1)
+    zero = _Rows(steps, np.zeros((n, 0)), n + 1)
     if order == 0:
         return Sa, (zero, 1.0), (zero, 1.0)
     if order == 1:
-        return Sa, ((sp.eye(n, n + 1, k=1) - sp.eye(n, n + 1)).tocsr(), h), (zero, 1.0)
+        return Sa, (_Rows(steps, np.tile([-1.0, 1.0], (n, 1)), n + 1), h), (zero, 1.0)
     if n < 2:
         raise ConfigurationError("quadratic interpolation needs at least 3 nodes")
-    rows = np.repeat(np.arange(n), 3)
-    start = np.minimum(np.arange(n), n - 2)          # the last step uses t_{N-2..N}
-    cols = (start[:, None] + np.arange(3)[None, :]).ravel()
+    start = np.minimum(steps, n - 2)                  # the last step uses t_{N-2..N}
     wb = np.tile(np.array([-3.0, 4.0, -1.0]), (n, 1))
     wb[-1] = np.array([-1.0, 0.0, 1.0])
     wc = np.tile(np.array([1.0, -2.0, 1.0]), (n, 1))
-    Wb = sp.csr_matrix((wb.ravel(), (rows, cols)), shape=(n, n + 1))
-    Wc = sp.csr_matrix((wc.ravel(), (rows, cols)), shape=(n, n + 1))
-    return Sa, (Wb, 2.0 * h), (Wc, h**2)
+    return Sa, (_Rows(start, wb, n + 1), 2.0 * h), (_Rows(start, wc, n + 1), h**2)
 
 
 def input_stencil(n_nodes: int, h: float, order: int):
@@ -76,7 +104,7 @@ def input_stencil(n_nodes: int, h: float, order: int):
         ``a = Sa u``, ``b = Sb u``, ``c = Sc u`` for steps ``0..N-1``.
     """
     Sa, (Wb, db), (Wc, dc) = _stencil(n_nodes, h, order)
-    return Sa, (Wb / db).tocsr(), (Wc / dc).tocsr()
+    return Sa.tocsr(), (Wb.tocsr() / db).tocsr(), (Wc.tocsr() / dc).tocsr()
 
 
 def input_polynomials(u, h: float, order: int = 2) -> tuple[np.ndarray, np.ndarray]:

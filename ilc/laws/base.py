@@ -15,16 +15,20 @@ sampled in the master; ``record.u_fb`` is what it applied.
 
 from __future__ import annotations
 
+import importlib
+from collections.abc import Iterator, Mapping
 from dataclasses import dataclass
-from typing import Any, ClassVar, Protocol
+from typing import TYPE_CHECKING, Any, ClassVar, Protocol
 
 import numpy as np
 
-from ..analysis.lifted import TrialModel
 from ..errors import ConfigurationError
 from ..plant.vocabulary import Actuation
 from .operators import Gain, QFilter
 from .record import TrialRecord
+
+if TYPE_CHECKING:   # the lifted models import scipy: not at run time of a law's module
+    from ..analysis.lifted import TrialModel
 
 __all__ = ["ProblemView", "LiftedParts", "LearningLaw", "LAWS", "register_law", "law_class",
            "law_types"]
@@ -183,15 +187,70 @@ class LearningLaw:
         return self.name
 
 
+class LawRegistry(Mapping):
+    """The registered laws, ``{type: class}`` in registration order.
+
+    A law whose module is slow to import (the norm-optimal laws need scipy)
+    can be registered by name first (:meth:`defer`): its module is imported
+    when the law is first looked up, so listing the types or running
+    another law does not import it.
+    """
+
+    def __init__(self):
+        self._laws: dict[str, type[LearningLaw] | None] = {}
+        self._modules: dict[str, str] = {}
+
+    def defer(self, name: str, module: str) -> None:
+        """Register ``name`` as defined (with :func:`register_law`) in ``module``.
+
+        Parameters
+        ----------
+        name : str
+            The law's ``type``.
+        module : str
+            The module to import when the law is first looked up.
+        """
+        self._laws.setdefault(name, None)
+        self._modules[name] = module
+
+    def add(self, cls: type[LearningLaw]) -> None:
+        """Register ``cls`` under ``cls.type`` (in a deferred name's place).
+
+        Parameters
+        ----------
+        cls : type
+            A :class:`LearningLaw` subclass.
+        """
+        if not cls.type or self._laws.get(cls.type) is not None:
+            raise ValueError(f"law type {cls.type!r} is empty or registered twice")
+        self._laws[cls.type] = cls
+
+    def __getitem__(self, name: str) -> type[LearningLaw]:
+        cls = self._laws[name]
+        if cls is None:
+            importlib.import_module(self._modules[name])
+            cls = self._laws[name]
+            if cls is None:
+                raise KeyError(f"{self._modules[name]} does not register the law {name!r}")
+        return cls
+
+    def __contains__(self, name) -> bool:
+        return name in self._laws
+
+    def __iter__(self) -> Iterator[str]:
+        return iter(list(self._laws))
+
+    def __len__(self) -> int:
+        return len(self._laws)
+
+
 #: the registered laws: ``{type: class}``
-LAWS: dict[str, type[LearningLaw]] = {}
+LAWS = LawRegistry()
 
 
 def register_law(cls: type[LearningLaw]) -> type[LearningLaw]:
     """Class decorator: make a law available under ``cls.type``."""
-    if not cls.type or cls.type in LAWS:
-        raise ValueError(f"law type {cls.type!r} is empty or registered twice")
-    LAWS[cls.type] = cls
+    LAWS.add(cls)
     return cls
 
 

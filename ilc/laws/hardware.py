@@ -1,13 +1,14 @@
 """Learning on the hardware configuration: the sampled, delayed, held trial model and its law.
 
 The single-motor rig runs its stabiliser as a digital controller: it samples
-the (quantised, noisy) states every ``h``, computes ``c = K (r - y_meas)``
-and, with a one-sample computation delay, applies that value over the
-*next* step; the learned feedforward reaches the motor as held samples
-(zero-order hold).  :class:`SampledDelayedModel` is that trial in deviation
-coordinates, linearised at the upright::
+the (quantised, noisy) states every ``h``, computes ``c_i = K (r_i - y_meas_i)
+- K_prev c_{i-1}`` (``K_prev``: the dlqr gain on the delay state, fed by its
+own previous output) and, with a one-sample computation delay, applies that
+value over the *next* step; the learned feedforward reaches the motor as held
+samples (zero-order hold).  :class:`SampledDelayedModel` is that trial in
+deviation coordinates, linearised at the upright::
 
-    z = [x (4 states); c (held feedback, 1)]     (delay 1; z = x with delay 0)
+    z = [x (4 states); c (held feedback, 1)]     (delay 1; z = x with delay 0 and no K_prev)
     z_{i+1} = A z_i + B du_i,   y_i = C z_i,     z_0 = 0,   i = 0..N-1
 
 so a change ``du`` of the feedforward changes the errors by ``-G du``
@@ -64,9 +65,11 @@ def delayed_dlqr(design: dict, h: float, delay: int, q=(1e2, 0.1), r: float = 1e
     discretised with a zero-order hold at the controller period ``h`` and,
     with ``delay = 1``, augmented by the torque computed one sample earlier
     (``z = [theta1, omega1, u_prev]``, ``u_prev`` weighted like ``r``).  The
-    controller the runner implements feeds back the measured states only, so
-    the gain on ``u_prev`` is dropped; :func:`loop_radius` checks the loop that
-    runs.
+    optimum ``u_i = -K_z z_i`` is what the controller runs: in deviation
+    coordinates the error is ``e = r - y = -x``, so ``u_i = K_x e_i - K_u
+    u_prev``; ``u_prev`` is the controller's output of the previous sample
+    (the one applied while ``u_i`` is computed), so ``K_u`` is the motor
+    entry of the gain's ``K_prev`` (:class:`~ilc.laws.operators.Gain`).
 
     Parameters
     ----------
@@ -84,7 +87,9 @@ def delayed_dlqr(design: dict, h: float, delay: int, q=(1e2, 0.1), r: float = 1e
     Returns
     -------
     Gain
-        ``tau_motor = K (r - y)`` on ``[e1, e3]``.
+        ``c_i = K (r_i - y_i) - K_prev c_{i-1}``: ``K`` on ``[e1, e3]`` of the
+        motor row, ``K_prev`` non-zero in its motor entry only (and only with
+        ``delay = 1``).
     """
     from scipy.linalg import solve_discrete_are
 
@@ -101,11 +106,20 @@ def delayed_dlqr(design: dict, h: float, delay: int, q=(1e2, 0.1), r: float = 1e
     K = np.linalg.solve(R + Bd.T @ P @ Bd, Bd.T @ P @ Ad).reshape(-1)
     gain = np.zeros((N_INPUTS, N_STATES))
     gain[MOTOR, _THETA1], gain[MOTOR, _OMEGA1] = K[0], K[1]
-    return Gain(gain)
+    previous = np.zeros((N_INPUTS, N_INPUTS))
+    if delay:
+        previous[MOTOR, MOTOR] = K[2]
+    return Gain(gain, K_prev=previous)
 
 
 class SampledDelayedModel:
     """The trial of the hardware configuration as a lifted linear map (see the module doc).
+
+    The controller is the runner's: ``c_i = K (r_i - y_i) - K_prev c_{i-1}``
+    (motor channel).  With ``delay = 1`` the fifth state is the output
+    computed at the previous sample, applied over the current step, and its
+    row is ``[-K, -K_prev_motor]``; with ``delay = 0`` and a non-zero
+    ``K_prev`` it is the previous output, which the new one feeds back.
 
     Parameters
     ----------
@@ -116,7 +130,7 @@ class SampledDelayedModel:
     n_steps : int
         ``N``.
     feedback : Gain
-        The sampled stabiliser ``c = K (r - y_meas)`` (motor row used).
+        The sampled stabiliser (motor row of ``K``, motor entry of ``K_prev``).
     delay : {0, 1}
         Controller samples between a measurement and its output.
 
@@ -124,7 +138,12 @@ class SampledDelayedModel:
     ----------
     A, B, C : ndarray
         ``z_{i+1} = A z_i + B du_i``, ``y_i = C z_i``; shapes ``(nz, nz)``,
-        ``(nz, 1)``, ``(4, nz)`` with ``nz = 4 + delay``.
+        ``(nz, 1)``, ``(4, nz)`` with ``nz = 5`` (delay 1, or delay 0 with a
+        previous-output gain) or ``4``.
+    K : ndarray, shape (1, 4)
+        The motor row of the feedback's ``K``.
+    K_prev : float
+        The motor entry of its ``K_prev``.
     n, h : int, float
     G : LinearOperator
         ``du(t_0..t_N) -> y(t_1..t_N)`` (time-major, shape ``(4 N, N + 1)``).
@@ -136,21 +155,56 @@ class SampledDelayedModel:
         self.h, self.n, self.delay = float(h), int(n_steps), int(delay)
         Phi, Gam = _plant(design, self.h)
         K = np.asarray(feedback.K, float)[MOTOR:MOTOR + 1]
+        Kc = np.asarray(getattr(feedback, "K_prev", np.zeros((N_INPUTS, N_INPUTS))),
+                        float)[MOTOR:MOTOR + 1, MOTOR:MOTOR + 1]
         if delay:
-            self.A = np.block([[Phi, Gam], [-K, np.zeros((1, 1))]])
+            # z5 = c_{i-1}, applied over [t_i, t_{i+1}); the new c_i = -K x_i - K_prev z5
+            self.A = np.block([[Phi, Gam], [-K, -Kc]])
+            self.B = np.vstack([Gam, np.zeros((1, 1))])
+        elif Kc.any():
+            # z5 = c_{i-1}; c_i = -K x_i - K_prev z5 is applied at once
+            self.A = np.block([[Phi - Gam @ K, -Gam @ Kc], [-K, -Kc]])
             self.B = np.vstack([Gam, np.zeros((1, 1))])
         else:
             self.A, self.B = Phi - Gam @ K, Gam
         nz = self.A.shape[0]
         self.C = np.eye(N_STATES, nz)
         self.K = K
+        self.K_prev = float(Kc[0, 0])
         self.G = LinearOperator((N_STATES * self.n, self.n + 1), matvec=self._gv,
                                 rmatvec=self._grv, dtype=np.float64)
 
     @property
+    def loop_states(self) -> np.ndarray:
+        """The states the controller's loop closes over: fed-back states and its own state.
+
+        A state outside it (the free wheel's angle and speed, which ``K`` does
+        not feed back) whose value does not act on the loop's states is
+        driven by the loop but not part of it.
+        """
+        nz = self.A.shape[0]
+        inside = np.zeros(nz, bool)
+        inside[:N_STATES] = self.K[0] != 0
+        inside[N_STATES:] = True
+        # a state acting on the loop's states (a wheel friction term) belongs to it too
+        scale = np.max(np.abs(self.A))
+        while True:
+            acting = np.any(np.abs(self.A[np.ix_(inside, ~inside)]) > 1e-12 * scale, axis=0)
+            if not acting.any():
+                return np.flatnonzero(inside)
+            inside[np.flatnonzero(~inside)[acting]] = True
+
+    @property
     def loop_radius(self) -> float:
-        """Spectral radius of the implemented sampled loop (``< 1``: stable; gravity included)."""
-        return float(np.max(np.abs(np.linalg.eigvals(self.A))))
+        """Spectral radius of the implemented sampled loop (``< 1``: stable; gravity included).
+
+        Over :attr:`loop_states` (the controller's ``K``, ``K_prev`` and delay
+        as the runner applies them): the free wheel's double eigenvalue 1
+        (its angle integrates its speed, its speed the torque) is not the
+        loop's, and left in it would put the radius at 1 to round-off.
+        """
+        idx = self.loop_states
+        return float(np.max(np.abs(np.linalg.eigvals(self.A[np.ix_(idx, idx)]))))
 
     def _gv(self, u):
         u = np.ravel(u)

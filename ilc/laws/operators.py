@@ -58,6 +58,20 @@ def gain_matrix(name: str, value: ArrayLike) -> np.ndarray:
 class Gain:
     """Learning or feedback operator ``(L e)(t) = exp(n t) * K e(t)``.
 
+    As the sampled controller of the master (``placement="master"``,
+    :class:`ilc.master.runner.SampledFeedback`) it may also feed back its own
+    previous output: at each controller sample ``t_i``
+
+        c_i = exp(n t_i) K (r_i - y_meas_i) - K_prev c_{i-1},
+
+    ``c_{i-1}`` the output it computed at the previous sample (zero before
+    the first; with a one-sample delay, the one being applied while ``c_i``
+    is computed).  ``dlqr`` on a delayed model gives such a gain on the
+    delay state (:func:`ilc.laws.hardware.delayed_dlqr`).  The weight
+    ``exp(n t)`` multiplies the error term only.  :meth:`__call__` is the
+    error term; the ``K_prev`` term is the controller's state, applied by
+    the trial runner.
+
     Parameters
     ----------
     K : array_like, shape (2, 4)
@@ -66,9 +80,18 @@ class Gain:
     rate : float, optional
         Exponent ``n`` of the variable gain ``lambda(t) = exp(n t)``
         (eq. 10); 0 gives a constant gain.
+    K_prev : array_like, shape (2, 2), optional
+        Gain from the controller's previous output ``[c_pivot, c_motor]``
+        to its new output (default zeros: none).
+
+    Attributes
+    ----------
+    K : ndarray, shape (2, 4)
+    rate : float
+    K_prev : ndarray, shape (2, 2)
     """
 
-    def __init__(self, K, rate: float = 0.0):
+    def __init__(self, K, rate: float = 0.0, K_prev=None):
         K = np.asarray(K, dtype=float)
         if K.shape != (N_INPUTS, N_STATES):
             raise ConfigurationError(f"K must have shape (2, 4), got {K.shape}")
@@ -77,8 +100,25 @@ class Gain:
         rate = float(rate)
         if not np.isfinite(rate):
             raise ConfigurationError("rate must be finite")
+        if K_prev is None:
+            K_prev = np.zeros((N_INPUTS, N_INPUTS))
+        try:
+            K_prev = np.array(K_prev, dtype=float)
+        except (TypeError, ValueError):
+            raise ConfigurationError(f"K_prev must be a 2x2 array of numbers, got "
+                                     f"{K_prev!r}") from None
+        if K_prev.shape != (N_INPUTS, N_INPUTS):
+            raise ConfigurationError(f"K_prev must have shape (2, 2), got {K_prev.shape}")
+        if not np.all(np.isfinite(K_prev)):
+            raise ConfigurationError("K_prev must be finite")
         self.K = K
         self.rate = rate
+        self.K_prev = K_prev
+
+    def __setstate__(self, state):
+        # a Gain pickled before K_prev existed unpickles with none
+        state.setdefault("K_prev", np.zeros((N_INPUTS, N_INPUTS)))
+        self.__dict__.update(state)
 
     @property
     def Kp(self) -> np.ndarray:
@@ -90,8 +130,13 @@ class Gain:
         """Gain on the velocity errors (2x2)."""
         return self.K[:, 2:]
 
+    @property
+    def has_previous_output(self) -> bool:
+        """True when the controller feeds back its previous output (``K_prev != 0``)."""
+        return bool(np.any(self.K_prev))
+
     def is_diagonal(self) -> bool:
-        """True when each torque acts on its own joint's errors only."""
+        """True when each torque acts on its own joint's errors only (``K``; not ``K_prev``)."""
         off = ~np.eye(N_INPUTS, dtype=bool)
         return not (np.any(self.Kp[off]) or np.any(self.Kd[off]))
 
@@ -100,18 +145,19 @@ class Gain:
         return np.exp(self.rate * np.asarray(t, dtype=float))
 
     def __call__(self, t, e) -> np.ndarray:
-        """Apply the operator to error samples ``e`` (shape (..., 4)) at times ``t``."""
+        """The error term ``exp(n t) K e`` on samples ``e`` (shape (..., 4)) at times ``t``."""
         e = np.asarray(e, dtype=float)
         return self.weight(t)[..., None] * (e @ self.K.T)
 
     def __eq__(self, other) -> bool:
         return (isinstance(other, Gain) and np.array_equal(self.K, other.K)
-                and self.rate == other.rate)
+                and self.rate == other.rate and np.array_equal(self.K_prev, other.K_prev))
 
     __hash__ = None
 
     def __repr__(self) -> str:
-        return f"Gain(K={self.K.tolist()}, rate={self.rate})"
+        prev = f", K_prev={self.K_prev.tolist()}" if self.has_previous_output else ""
+        return f"Gain(K={self.K.tolist()}, rate={self.rate}{prev})"
 
 
 def P(Kp: ArrayLike, rate: float = 0.0) -> Gain:

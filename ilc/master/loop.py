@@ -22,10 +22,31 @@ from ..laws.record import TraceSelection, TrialRecord
 from ..plant.vocabulary import INPUT_NAMES, N_INPUTS, STATE_NAMES
 from .runner import TrialError, TrialRunner
 
-__all__ = ["DivergenceGuard", "RunResult", "run_ilc"]
+__all__ = ["DivergenceGuard", "RunResult", "run_ilc", "column_max_abs"]
 
 _OMEGA2 = STATE_NAMES.index("omega2")
 _MOTOR = INPUT_NAMES.index("tau_motor")
+
+
+def column_max_abs(trace: ArrayLike) -> np.ndarray:
+    """``np.max(np.abs(trace), axis=0)``, bit for bit, for a trace of nodes by channels.
+
+    The reduction down a column of a C-ordered (N+1, k) trace steps through memory k
+    values at a time, one call of numpy's inner loop per node; a transposed copy
+    (made absolute in place: one new array) reduces each channel in one contiguous
+    sweep, several times faster at k = 2..4, which counts when it runs for every one
+    of thousands of trials.
+
+    Parameters
+    ----------
+    trace : array_like, shape (N+1, k)
+
+    Returns
+    -------
+    ndarray, shape (k,)
+    """
+    columns = np.array(np.transpose(trace), order="C")      # always a copy
+    return np.abs(columns, out=columns).max(axis=1)
 
 
 @dataclass
@@ -66,7 +87,8 @@ class DivergenceGuard:
         if not (self.floor >= 0):
             raise ConfigurationError(f"floor must be non-negative, got {self.floor}")
 
-    def check(self, record: TrialRecord, previous_max_errors: Sequence[float]) -> str | None:
+    def check(self, record: TrialRecord, previous_max_errors: Sequence[float],
+              max_error: float | None = None) -> str | None:
         """A message when ``record`` shows divergence, else None.
 
         Parameters
@@ -74,7 +96,10 @@ class DivergenceGuard:
         record : TrialRecord
             The trial just run.
         previous_max_errors : sequence of float
-            :meth:`max_error` of each earlier trial of the run.
+            :meth:`max_error` of each earlier trial of the run (or only the
+            smallest of them: the growth test compares with that).
+        max_error : float, optional
+            :meth:`max_error` of ``record``, when the caller has it already.
 
         Returns
         -------
@@ -82,13 +107,19 @@ class DivergenceGuard:
             Why the run should stop (non-finite outputs or torques, a torque
             above ``torque_limit``, or error growth), else None.
         """
+        err = self.max_error(record) if max_error is None else max_error
         k = record.trial
-        finite = np.isfinite(record.y).all(axis=1) & np.isfinite(record.tau).all(axis=1)
-        if not finite.all():
-            i = int(np.argmin(finite))
-            return f"trial {k}: NaN/Inf in the outputs or torques from t={record.t[i]:.4g} s"
-        big = np.abs(record.tau) > self.torque_limit
-        if big.any():
+        # whole-trace tests first (a NaN or Inf makes its column's max |tau| one): where
+        # and when, node by node, only for a trial that fails them
+        tau_max = column_max_abs(record.tau)
+        if not (np.isfinite(record.y).all() and np.isfinite(tau_max).all()
+                and (tau_max <= self.torque_limit).all()):
+            finite = np.isfinite(record.y).all(axis=1) & np.isfinite(record.tau).all(axis=1)
+            if not finite.all():
+                i = int(np.argmin(finite))
+                return (f"trial {k}: NaN/Inf in the outputs or torques from "
+                        f"t={record.t[i]:.4g} s")
+            big = np.abs(record.tau) > self.torque_limit
             i, j = np.argwhere(big)[0]
             return (f"trial {k}: applied torque {record.tau[i, j]:.4g} N m on channel "
                     f"{INPUT_NAMES[j]} at t={record.t[i]:.4g} s exceeds the "
@@ -106,7 +137,6 @@ class DivergenceGuard:
                 i = int(np.argmax(fast))
                 return (f"trial {k}: wheel speed {record.y[i, _OMEGA2]:.4g} rad/s at "
                         f"t={record.t[i]:.4g} s exceeds the limit {self.speed_limit:g} rad/s")
-        err = self.max_error(record)
         if len(previous_max_errors):
             best = float(np.min(previous_max_errors))
             if err > self.growth * best and err > self.floor:
@@ -125,7 +155,7 @@ class DivergenceGuard:
         -------
         float
         """
-        return float(np.max(np.abs(record.error[:, list(self.channels)])))
+        return float(np.max(column_max_abs(record.error)[list(self.channels)]))
 
 
 @dataclass
@@ -239,7 +269,7 @@ def run_ilc(runner: TrialRunner, law: LearningLaw, y_ref: ArrayLike, n_trials: i
     result = RunResult()
     t_start = time.perf_counter()
     step0 = runner.step_time
-    max_errors = []
+    best_error = ()     # the smallest max_error of the trials so far: all the guard compares with
     result.trials_completed = 0
     keep = result.records.append if trace_sink is None else trace_sink
     latest = None       # the newest record, kept until the next one in case it is the last
@@ -259,7 +289,8 @@ def run_ilc(runner: TrialRunner, law: LearningLaw, y_ref: ArrayLike, n_trials: i
                 result.stopped = f"trial {k}: {exc}"
                 result.fmu_failed = True
                 break
-            msg = guard.check(rec, max_errors)
+            err = guard.max_error(rec)
+            msg = guard.check(rec, best_error, max_error=err)
             if msg is not None and not np.isfinite(rec.y).all():
                 result.stopped = msg   # an unusable trial is not kept
                 break
@@ -271,7 +302,7 @@ def run_ilc(runner: TrialRunner, law: LearningLaw, y_ref: ArrayLike, n_trials: i
                 kept(rec)
             elif selection.last:
                 latest = rec
-            max_errors.append(guard.max_error(rec))
+            best_error = (err,) if not best_error else (min(best_error[0], err),)
             if progress is not None:
                 progress(rec)
             if msg is not None:

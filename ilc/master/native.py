@@ -41,7 +41,10 @@ LOOPS = ("auto", "native", "python")
 #: environment variable giving the default loop (``ilc run --trial-loop`` sets it)
 LOOP_ENV = "ILC_TRIAL_LOOP"
 #: the interface version this module speaks (``ILC_TRIAL_LOOP_VERSION`` of trial_loop.h)
-_VERSION = 1
+_VERSION = 2
+#: the oldest it still loads: version 1 lacks only the controller's ``previous_gain`` (appended
+#: to the structure, which version 1 does not read), so it runs any controller without one
+_OLDEST = 1
 _MAX_CHANNELS = 16
 
 #: ``where`` codes of trial_loop.h
@@ -57,7 +60,8 @@ class _Controller(ctypes.Structure):
                 ("gain", ctypes.c_void_p), ("weight", ctypes.c_void_p),
                 ("reference", ctypes.c_void_p), ("quantum", ctypes.c_void_p),
                 ("noise", ctypes.c_void_p),
-                ("period", ctypes.c_int), ("delay", ctypes.c_int)]
+                ("period", ctypes.c_int), ("delay", ctypes.c_int),
+                ("previous_gain", ctypes.c_void_p)]
 
 
 class TrialFailure(NamedTuple):
@@ -122,6 +126,11 @@ class NativeLoop:
         When the library cannot be loaded.
     ConfigurationError
         When it speaks another interface version (rebuild: ``ilc build-fmu``).
+
+    Attributes
+    ----------
+    version : int
+        Its interface version.
     """
 
     def __init__(self, path):
@@ -129,9 +138,10 @@ class NativeLoop:
         lib = ctypes.CDLL(self.path)
         lib.ilc_trial_loop_version.restype = ctypes.c_int
         version = lib.ilc_trial_loop_version()
-        if version != _VERSION:
+        if not _OLDEST <= version <= _VERSION:
             raise ConfigurationError(f"{self.path} is the native trial loop version {version}, "
                                      f"this package needs {_VERSION}: rebuild ('ilc build-fmu')")
+        self.version = version
         p, size, dbl = ctypes.c_void_p, ctypes.c_size_t, ctypes.c_double
         self._open = lib.ilc_trial_open
         self._open.restype = ctypes.c_int
@@ -239,16 +249,23 @@ class NativeLoop:
                             vr_out, n_out, _pointer(outputs), ctypes.byref(fail))
         return self._failure(status, fail)
 
+    @property
+    def has_previous_output(self) -> bool:
+        """Whether the library runs a controller's ``previous_gain`` (interface version 2)."""
+        return self.version >= 2
+
     def run_sampled(self, functions, component, t, h, vr_in, values, base, vr_der, order,
                     n_der, derivatives, vr_out, outputs, gain, weight, reference,
-                    quantum=None, noise=None, period=1, delay=0) -> TrialFailure | None:
+                    quantum=None, noise=None, period=1, delay=0,
+                    previous_gain=None) -> TrialFailure | None:
         """A trial with the linear sampled controller in the loop.
 
         Per node ``i`` the controller (every ``period`` steps) measures the first
         ``m`` outputs (quantised to ``quantum``, plus ``noise``), computes
-        ``u = weight_i K (reference_i - measured)`` over the non-zero gains and
-        holds it (applied one sample later when ``delay`` is 1); the inputs are
-        ``base_i + u``, written into ``values``.
+        ``c = weight_i K (reference_i - measured) - previous_gain c'`` over the
+        non-zero gains (``c'`` its output of the previous sample) and holds it
+        (applied one sample later when ``delay`` is 1); the inputs are
+        ``base_i + c``, written into ``values``.
 
         Parameters
         ----------
@@ -269,10 +286,18 @@ class NativeLoop:
             Communication steps per controller sample.
         delay : {0, 1}
             Controller samples between a measurement and its output.
+        previous_gain : ndarray, shape (n_in, n_in), optional
+            Gain on the controller's previous output (None: none).
 
         Returns
         -------
         TrialFailure or None
+
+        Raises
+        ------
+        ConfigurationError
+            For a buffer of the wrong shape, or a ``previous_gain`` given to a
+            version-1 library.
         """
         rows, n_in = values.shape
         gain = _doubles(gain, (n_in, np.shape(gain)[1]), "gain")
@@ -285,10 +310,17 @@ class NativeLoop:
         base = _doubles(base, (rows, n_in), "base")
         quantum = None if quantum is None else _doubles(quantum, (m,), "quantum")
         noise = None if noise is None else _doubles(noise, (rows, m), "noise")
+        if previous_gain is not None:
+            if not self.has_previous_output:
+                raise ConfigurationError(f"{self.path} is the native trial loop version "
+                                         f"{self.version}, without the previous-output gain: "
+                                         f"rebuild ('ilc build-fmu')")
+            previous_gain = _doubles(previous_gain, (n_in, n_in), "previous_gain")
         self._check(t, values, outputs, derivatives if n_der else None, n_der)
         self._check_references(vr_in, n_in, vr_der, order, n_der, vr_out, outputs.shape[1])
         ctl = _Controller(m, _pointer(gain), _pointer(weight), _pointer(reference),
-                          _pointer(quantum), _pointer(noise), int(period), int(delay))
+                          _pointer(quantum), _pointer(noise), int(period), int(delay),
+                          _pointer(previous_gain))
         fail = _Failure()
         status = self._sampled(functions, component, rows - 1, _pointer(t), h, vr_in, n_in,
                                _pointer(values), _pointer(base), vr_der, order, n_der,
@@ -346,7 +378,7 @@ def native_loop() -> NativeLoop | None:
     return _LOADED[key]
 
 
-def resolve_loop(loop: str | None, instance) -> str:
+def resolve_loop(loop: str | None, instance, previous_output: bool = False) -> str:
     """The trial loop a runner uses: ``"native"`` or ``"python"``.
 
     Parameters
@@ -356,6 +388,9 @@ def resolve_loop(loop: str | None, instance) -> str:
         whenever the library is built and the FMU's functions are in-process
         (fmpy loaded its library into this process).
     instance : ilc.fmi.access.CoSimulation
+    previous_output : bool, optional
+        The sampled controller feeds back its previous output (``K_prev``),
+        which a version-1 library cannot run.
 
     Returns
     -------
@@ -373,9 +408,13 @@ def resolve_loop(loop: str | None, instance) -> str:
     if loop == "python":
         return loop
     reason = None
-    if native_loop() is None:
+    lib = native_loop()
+    if lib is None:
         reason = (f"no {LIBRARY_NAME} in {build_dir() / 'fmus'} or {PACKAGED_DIR} "
                   f"(build it: 'ilc build-fmu')")
+    elif previous_output and not lib.has_previous_output:
+        reason = (f"{lib.path} is version {lib.version}, without the previous-output gain "
+                  f"K_prev (rebuild it: 'ilc build-fmu')")
     elif not all(getattr(instance, f, None) is not None
                  for f in ("setReal", "getReal", "setDer", "doStep")):
         reason = f"the FMU {instance.path} exposes no in-process FMI functions"

@@ -24,7 +24,9 @@ Two FMU kinds, chosen by where the current-cycle feedback runs:
     loops that this sampling destabilises.  :class:`SampledFeedback` makes it
     a hardware-like controller: its own sample period (a multiple of the
     step), an optional one-sample computation delay, quantised measurements,
-    and measurement noise given per trial (``run_trial(noise=...)``).
+    and measurement noise given per trial (``run_trial(noise=...)``); a
+    gain's ``K_prev`` (:class:`~ilc.laws.operators.Gain`) feeds its previous
+    output back, ``c_i = exp(n t_i) K e_i - K_prev c_{i-1}``.
 
 Two implementations of the stepping loops, chosen by ``loop``: the native
 loop (:mod:`ilc.master.native`, a C library running the whole trial over the
@@ -96,11 +98,13 @@ class SampledFeedback:
 
     At every ``period``-th node the controller measures the four states
     (each rounded to the nearest multiple of its ``quantum``, half up, then
-    the trial's measurement noise added), computes ``exp(n t_i) K (r_i -
-    measured)`` and holds it (zero-order hold) until the next sample; with
-    ``delay=1`` each computed value is applied one sample later (zero before
-    the first).  The default is today's digital controller: every step, no
-    delay, exact measurements.
+    the trial's measurement noise added), computes ``c_i = exp(n t_i) K (r_i
+    - measured) - K_prev c_{i-1}`` (``c_{i-1}`` its output of the previous
+    *sample*, zero before the first; ``K_prev`` of the feedback
+    :class:`~ilc.laws.operators.Gain`) and holds it (zero-order hold) until
+    the next sample; with ``delay=1`` each computed value is applied one
+    sample later (zero before the first).  The default is today's digital
+    controller: every step, no delay, exact measurements.
 
     Parameters
     ----------
@@ -188,6 +192,10 @@ def closed_loop_parameters(gain: Gain, variables=None) -> dict[str, float]:
     dict
         ``{Kp1, Kp12, ..., Kd2, gain_rate: value}``.
     """
+    if gain.has_previous_output:
+        raise ConfigurationError("the ClosedLoop FMU's continuous feedback has no previous "
+                                 "output for the gain's K_prev; run it sampled in the master "
+                                 "(placement='master')")
     names = list(CLOSED_LOOP_GAINS)
     if variables is not None and not all(n in variables for n in CROSS_GAINS):
         if not gain.is_diagonal():
@@ -290,10 +298,12 @@ class TrialRunner:
         self.actuation = Actuation.parse(actuation)
         if feedback is not None:
             self.actuation.check_gain("feedback gain", feedback.K)
+            self.actuation.check_gain("feedback gain K_prev", feedback.K_prev)
         self.feedback = feedback
         self.placement = placement
         self.in_fmu = feedback is not None and placement == "fmu"
         self.in_master = feedback is not None and placement == "master"
+        self._has_prev = self.in_master and feedback.has_previous_output
         self.reset_mode = reset
         if sampling is not None and not isinstance(sampling, SampledFeedback):
             raise ConfigurationError(f"sampling must be a SampledFeedback, got {sampling!r}")
@@ -313,7 +323,7 @@ class TrialRunner:
                          if instance is None else instance)
         try:
             self._setup(interpolation)
-            self.loop = resolve_loop(loop, self.instance)
+            self.loop = resolve_loop(loop, self.instance, previous_output=self._has_prev)
             self._native = native_loop() if self.loop == "native" else None
         except Exception:
             if self._owns_instance:
@@ -370,6 +380,8 @@ class TrialRunner:
         self._functions = NativeLoop.functions(f)
         if self.in_master:
             self._gain = np.ascontiguousarray(self.feedback.K, dtype=float)
+            self._previous_gain = (np.ascontiguousarray(self.feedback.K_prev, dtype=float)
+                                   if self._has_prev else None)
             self._weight = np.ascontiguousarray(self.feedback.weight(self.t))
             q = self.sampling.quantum
             self._quantum = None if q is None else np.array(q)
@@ -482,7 +494,7 @@ class TrialRunner:
                 base = u_ff + d
                 if native:
                     self._native_master(y_ref, base, noise)
-                elif self.sampling.is_ideal and noise is None:
+                elif self.sampling.is_ideal and noise is None and not self._has_prev:
                     self._loop_master(y_ref, base)
                 else:
                     self._loop_sampled(y_ref, base, noise)
@@ -540,7 +552,8 @@ class TrialRunner:
         self._native_failed(self._native.run_sampled(
             self._functions, self.instance.c, self._t, self.h, self._vr_in, self.values, base,
             self._vr_der, self._order, self._n_der, self.derivs, self._vr_out, self.outputs,
-            self._gain, self._weight, y_ref, self._quantum, noise, smp.period, smp.delay))
+            self._gain, self._weight, y_ref, self._quantum, noise, smp.period, smp.delay,
+            self._previous_gain))
 
     def _loop_open(self):
         """Inputs known in advance (feedback in the FMU, or none)."""
@@ -614,7 +627,7 @@ class TrialRunner:
                 self._status(s, "fmi2DoStep", i)
 
     def _loop_sampled(self, y_ref, base, noise):
-        """:meth:`_loop_master` with a sample period, delay, quantisation and noise.
+        """:meth:`_loop_master` with a sample period, delay, quantisation, noise and ``K_prev``.
 
         The operations and their order are those of the native loop
         (``fmu/native/trial_loop.c``): the same outputs bit for bit.
@@ -636,7 +649,12 @@ class TrialRunner:
         rows = [[(j, float(K[k, j])) for j in range(N_STATES) if K[k, j]]
                 for k in range(K.shape[0])]
         n_u = len(rows)
+        Kc = self.feedback.K_prev
+        # the previous output's non-zero gains, as for K (none: the old controller)
+        prev_rows = [[(m, float(Kc[k, m])) for m in range(n_u) if Kc[k, m]]
+                     for k in range(n_u)]
         held, pending = [0.0] * n_u, [0.0] * n_u
+        fresh = [0.0] * n_u
         s = getReal(c, vro, no, Out[0])
         self._status(s, "reading the outputs at t=0")
         for i in range(self.n + 1):
@@ -646,15 +664,25 @@ class TrialRunner:
                       for j, q in enumerate(quantum)]
                 if noise is not None:
                     ym = [m + e for m, e in zip(ym, noise[i], strict=True)]
+                # the previous sample's output: pending under the delay, else the held one
+                last = pending if delay else held
                 for k, terms in enumerate(rows):
                     u = 0.0
                     for j, g in terms:
                         u += g * (r[j] - ym[j])
                     u *= w[i]
+                    if prev_rows[k]:
+                        p = 0.0
+                        for m, g in prev_rows[k]:
+                            p += g * last[m]
+                        u -= p
+                    fresh[k] = u
+                # every channel's new output is computed from the old ones before any moves
+                for k in range(n_u):
                     if delay:
-                        held[k], pending[k] = pending[k], u
+                        held[k], pending[k] = pending[k], fresh[k]
                     else:
-                        held[k] = u
+                        held[k] = fresh[k]
             v, bi = V[i], b[i]
             for k in range(n_u):
                 v[k] = bi[k] + held[k]

@@ -13,8 +13,10 @@ Per scenario four figures of two axes each:
 - ``effort``: the applied torques of the first and last trial (the single
   motor: its torque and the wheel speed).
 
-The figures have fixed layouts (margins in inches, no ``tight_layout``) and
-are drawn on Agg canvases without pyplot: ``ilc reproduce`` spends its time
+The figures have fixed layouts (margins in inches, no ``tight_layout``),
+legends of plain lines and texts (:func:`~ilc.reports.render.side_legend`)
+and are drawn on the reports' own Agg canvas without pyplot
+(:func:`~ilc.reports.render.new_figure`): ``ilc reproduce`` spends its time
 simulating, not laying out figures.
 """
 
@@ -27,7 +29,7 @@ import numpy as np
 from ..experiment.metrics import error_history
 from ..experiment.run import ExperimentResult
 from ..plant.vocabulary import ERROR_NAMES, ERROR_UNITS, INPUT_NAMES, STATE_NAMES, Actuation
-from .render import fmt, log_axis, new_figure, save_figure
+from .render import fmt, log_axis, new_figure, save_figure, side_legend
 
 __all__ = ["scenario_figures", "FigurePool", "FIGURE_KINDS"]
 
@@ -43,8 +45,6 @@ _COLORS = ("C0", "C1", "C2", "C3")
 # layouts (inches): a two-row trace figure and a one-axes figure with its legend on the right
 _TRACE = dict(width=8.0, height=4.6, margins=(0.9, 1.75, 0.55, 0.45))
 _TRIALS = dict(width=8.0, height=5.0, margins=(0.85, 2.75, 0.55, 0.45))
-_LEGEND_RIGHT = dict(loc="upper left", bbox_to_anchor=(1.02, 1.0), borderaxespad=0.0,
-                     fontsize=7, frameon=False)
 
 
 class FigurePool:
@@ -176,7 +176,7 @@ def scenario_figures(result: ExperimentResult, out, prefix: str, title: str,
             ax.plot(last.t, last.y[:, c], "-", color="k", lw=0.7,
                     label=f"{label}, trial {last.trial}")
         ax.set_ylabel(f"{which} ({ERROR_UNITS[rows[which][0]]})")
-        ax.legend(**_LEGEND_RIGHT)
+        side_legend(ax)
     if free_wheel:
         axes[0].set_title("the wheel is free (not tracked): the pendulum only", fontsize=7)
     save(fig, "trajectories", f"{title}: positions and velocities of trial {last.trial} "
@@ -203,7 +203,7 @@ def scenario_figures(result: ExperimentResult, out, prefix: str, title: str,
                 ax.plot(rec.t, np.where(e > 0, e, np.nan), style, color=_COLORS[c], lw=0.8,
                         label=f"Error {c + 1}, trial {rec.trial}")
         ax.set_ylabel(f"|{which} error| ({ERROR_UNITS[rows[which][0]]})")
-        ax.legend(**_LEGEND_RIGHT)
+        side_legend(ax)
     save(fig, "error_time", f"{title}: |error(t)| of the first (dotted) and last (solid) trial "
          "on a log axis (e(t0) = 0: the initial state is the reference's)")
 
@@ -228,7 +228,7 @@ def scenario_figures(result: ExperimentResult, out, prefix: str, title: str,
                 ax.axhline(sign * value, color="0.35", lw=0.8, ls="--",
                            label=f"{name} ±{fmt(value)}" if sign > 0 else None)
         ax.set_ylabel(ylabel)
-        ax.legend(**_LEGEND_RIGHT)
+        side_legend(ax)
     save(fig, "effort", f"{title}: " + (
         "motor torque and wheel speed" if free_wheel else "applied torques (feedforward + "
         "feedback)") + " of the first (dotted) and last (solid) trial")
@@ -256,4 +256,4 @@ def _trial_axes(ax, result: ExperimentResult, max_abs, pair, which, verified, pa
     ax.axhline(exp.threshold, color="0.5", ls=":", lw=1.0,
                label=f"threshold {fmt(exp.threshold)} (first below)")
     ax.set_ylabel(f"max |{which} error| ({unit})")
-    ax.legend(**_LEGEND_RIGHT)
+    side_legend(ax)

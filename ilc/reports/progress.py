@@ -4,7 +4,7 @@ from __future__ import annotations
 
 import sys
 
-import numpy as np
+from ..master.loop import column_max_abs
 
 __all__ = ["trial_printer"]
 
@@ -15,7 +15,7 @@ def trial_printer(label: str, n_trials: int, stream=None):
     width = len(str(n_trials))
 
     def progress(rec):
-        m = np.max(np.abs(rec.error), axis=0)
+        m = column_max_abs(rec.error)
         print(f"[{label}] trial {rec.trial:{width}d}/{n_trials}  max|E1..E4| = "
               + " ".join(f"{v:.2e}" for v in m), file=stream, flush=True)
 

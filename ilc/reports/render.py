@@ -11,9 +11,12 @@ measured values, never typed in.
 from __future__ import annotations
 
 import base64
+import functools
 import html
 import math
 import re
+import struct
+import zlib
 from collections.abc import Iterable, Sequence
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -21,7 +24,7 @@ from pathlib import Path
 import numpy as np
 
 __all__ = ["fmt", "fmt_poles", "Document", "pyplot", "new_figure", "save_figure", "log_axis",
-           "FIGURE_DPI"]
+           "side_legend", "png_bytes", "FIGURE_DPI"]
 
 
 def fmt(v: object, digits: int = 3) -> str:
@@ -97,6 +100,9 @@ def new_figure(width: float, height: float, margins: tuple[float, float, float, 
     A fixed layout replaces ``tight_layout``, which costs a full extra draw
     per figure; the margins are in inches so that a label fits whatever the
     figure's size (``tests/test_report_figures.py`` checks nothing is clipped).
+    The canvas writes PNGs with :func:`png_bytes` and replays the glyphs of a
+    text it drew before at the same place (:func:`_replaying_draw_text`): the
+    same pixels as matplotlib's Agg canvas, for less CPU.
 
     Parameters
     ----------
@@ -116,11 +122,10 @@ def new_figure(width: float, height: float, margins: tuple[float, float, float, 
     fig : matplotlib.figure.Figure
     axes : ndarray of Axes, shape (rows, cols), squeezed
     """
-    from matplotlib.backends.backend_agg import FigureCanvasAgg
     from matplotlib.figure import Figure
 
     fig = Figure(figsize=(width, height))
-    FigureCanvasAgg(fig)
+    _report_canvas()(fig)
     left, right, bottom, top = margins
     axes = fig.subplots(rows, cols, squeeze=False, **subplot_kw)
     fig.subplots_adjust(left=left / width, right=1.0 - right / width,
@@ -163,8 +168,193 @@ def log_axis(ax, axis: str = "y", max_ticks: int = 8) -> None:
     target.set_major_formatter(FuncFormatter(_power_of_ten))
 
 
+#: a side legend's geometry, in multiples of its font size (matplotlib's legend defaults:
+#: border pad 0.4, handle length 2.0, handle-text pad 0.8, one row of text 1.16 plus the label
+#: spacing 0.5)
+_LEGEND_PAD, _LEGEND_HANDLE, _LEGEND_TEXT_PAD, _LEGEND_ROW = 0.4, 2.0, 0.8, 1.66
+
+
+def side_legend(ax, x: float = 1.02, fontsize: float = 7.0) -> list:
+    """The axes' labelled artists listed beside it: a sample of each line, then its label.
+
+    What ``ax.legend(loc="upper left", bbox_to_anchor=(x, 1), frameon=False)``
+    shows for lines, drawn as one short line and one text per entry at
+    fixed offsets (in points) from the axes' top right: a matplotlib legend
+    packs its entries again at every draw, which costs more than the rest of
+    a report figure.  The entries are artists of ``ax`` (cleared with its
+    lines and texts).  Axes with other labelled artists (patches, collections)
+    get that matplotlib legend instead.
+
+    Parameters
+    ----------
+    ax : matplotlib.axes.Axes
+        Its lines with a label (not starting with ``_``) are listed, in order.
+    x : float, optional
+        Left edge of the legend, in axes fractions.
+    fontsize : float, optional
+        Label size (points); the geometry scales with it.
+
+    Returns
+    -------
+    list of Artist
+        The samples and labels added (or the one legend).
+    """
+    from matplotlib.lines import Line2D
+    from matplotlib.text import Text
+    from matplotlib.transforms import Affine2D, ScaledTranslation
+
+    handles, labels = ax.get_legend_handles_labels()
+    if not all(isinstance(h, Line2D) for h in handles):
+        return [ax.legend(handles, labels, loc="upper left", bbox_to_anchor=(x, 1.0),
+                          borderaxespad=0.0, fontsize=fontsize, frameon=False)]
+    # points from the legend's corner -> display, whatever the dpi of the draw
+    corner = (Affine2D().scale(1 / 72) + ax.figure.dpi_scale_trans
+              + ScaledTranslation(x, 1.0, ax.transAxes))
+    em = fontsize
+    x0 = _LEGEND_PAD * em
+    x1 = x0 + _LEGEND_HANDLE * em
+    added = []
+    for row, (handle, label) in enumerate(zip(handles, labels, strict=True)):
+        y = -(_LEGEND_PAD + _LEGEND_ROW / 2 + _LEGEND_ROW * row) * em
+        sample = Line2D([x0, (x0 + x1) / 2, x1], [y, y, y])
+        sample.update_from(handle)          # colour, line style and width, marker
+        sample.set(transform=corner, clip_on=False, clip_path=None, label="_legend",
+                   markevery=[1])           # the marker once, in the middle
+        text = Text(x1 + _LEGEND_TEXT_PAD * em, y, label, fontsize=fontsize, va="center",
+                    ha="left", transform=corner, clip_on=False)
+        for artist in (sample, text):
+            ax.add_artist(artist)
+            added.append(artist)
+    return added
+
+
+def png_bytes(rgba, dpi: float | None = None) -> bytes:
+    """A PNG of an 8-bit RGBA image: RGB when every pixel is opaque, each row stored as
+    its difference from the row above (PNG filter "Up"), compressed by zlib at level 3.
+
+    PIL's encoder tries every PNG filter on every row, which costs more than the
+    compression; plots of lines on a plain background compress well with one filter.
+
+    Parameters
+    ----------
+    rgba : ndarray, shape (height, width, 4), uint8
+        Rows top first.
+    dpi : float, optional
+        Written as the image's physical resolution (``pHYs``).
+
+    Returns
+    -------
+    bytes
+    """
+    rgba = np.asarray(rgba, dtype=np.uint8)
+    height, width = rgba.shape[:2]
+    opaque = bool(np.all(rgba[:, :, 3] == 255))
+    rows = (rgba[:, :, :3] if opaque else rgba).reshape(height, -1)
+    filtered = np.empty((height, rows.shape[1] + 1), np.uint8)
+    filtered[:, 0] = 2                          # filter type "Up"
+    filtered[0, 1:] = rows[0]                   # the row above the first is zeros
+    np.subtract(rows[1:], rows[:-1], out=filtered[1:, 1:])   # modulo 256, as PNG wants
+
+    def chunk(kind: bytes, body: bytes) -> bytes:
+        return (struct.pack(">I", len(body)) + kind + body
+                + struct.pack(">I", zlib.crc32(kind + body)))
+
+    out = [b"\x89PNG\r\n\x1a\n",
+           chunk(b"IHDR", struct.pack(">IIBBBBB", width, height, 8, 2 if opaque else 6,
+                                      0, 0, 0))]
+    if dpi:
+        per_metre = round(dpi / 0.0254)
+        out.append(chunk(b"pHYs", struct.pack(">IIB", per_metre, per_metre, 1)))
+    out += [chunk(b"IDAT", zlib.compress(filtered.tobytes(), 3)), chunk(b"IEND", b"")]
+    return b"".join(out)
+
+
+class _GlyphRecorder:
+    """Stands in for an Agg renderer's C part while one text is drawn: passes every glyph
+    image on and keeps a copy, so that the same text at the same place can be replayed."""
+
+    def __init__(self, real):
+        self._real = real
+        self.glyphs = []
+        self.replayable = True
+
+    def draw_text_image(self, image, x, y, angle, gc):
+        self._real.draw_text_image(image, x, y, angle, gc)
+        if isinstance(image, np.ndarray):
+            self.glyphs.append((image.copy(), x, y, angle))
+        else:                       # a matplotlib that hands over a font: not replayable
+            self.replayable = False
+
+    def __getattr__(self, name):    # anything else drawn (math text's boxes): not replayed
+        self.replayable = False
+        return getattr(self._real, name)
+
+
+def _replaying_draw_text(renderer, cache, gc, x, y, s, prop, angle, ismath=False, mtext=None):
+    """``RendererAgg.draw_text``, the glyph images of a text drawn before at the same place
+    with the same font replayed (in the gc's colour and clip).
+
+    Matplotlib shapes and rasterises every text at every draw, the largest cost of a
+    report figure; a pooled figure draws the same tick labels, axis labels and legend
+    entries at the same places for each scenario.  The pixels are the same.
+    """
+    import matplotlib
+    from matplotlib.backends.backend_agg import RendererAgg
+
+    features = language = None
+    if mtext is not None:
+        features, language = mtext.get_fontfeatures(), mtext.get_language()
+    rc = matplotlib.rcParams
+    key = (s, x, y, angle, bool(ismath), renderer.dpi, renderer.height,
+           bool(gc.get_antialiased()), tuple(prop.get_family()), prop.get_style(),
+           prop.get_variant(), prop.get_weight(), prop.get_stretch(),
+           prop.get_size_in_points(), prop.get_file(), str(features), str(language),
+           rc["text.hinting"], rc["text.hinting_factor"], rc["text.kerning_factor"],
+           rc.get("font.enable_last_resort"))
+    glyphs = cache.get(key)
+    if glyphs is not None:
+        for image, gx, gy, gangle in glyphs:
+            renderer._renderer.draw_text_image(image, gx, gy, gangle, gc)
+        return
+    real = renderer._renderer
+    recorder = renderer._renderer = _GlyphRecorder(real)
+    try:
+        RendererAgg.draw_text(renderer, gc, x, y, s, prop, angle, ismath=ismath, mtext=mtext)
+    finally:
+        renderer._renderer = real
+    if recorder.replayable and not ismath:
+        cache[key] = recorder.glyphs
+
+
+@functools.cache
+def _report_canvas():
+    """The Agg canvas of the report figures: PNGs by :func:`png_bytes`, texts drawn
+    before at the same place replayed (:func:`_replaying_draw_text`)."""
+    from matplotlib.backends.backend_agg import FigureCanvasAgg
+
+    class ReportCanvas(FigureCanvasAgg):
+        def get_renderer(self, *args, **kwargs):
+            renderer = super().get_renderer(*args, **kwargs)
+            if "draw_text" not in vars(renderer):   # a new renderer (size or dpi changed)
+                cache = self.__dict__.setdefault("_texts", {})
+                renderer.draw_text = functools.partial(_replaying_draw_text, renderer, cache)
+            return renderer
+
+        # savefig passes a third party's print method every option (dpi, facecolor, ...):
+        # the figure already carries them when the method runs
+        def print_png(self, filename_or_obj, **_options):
+            FigureCanvasAgg.draw(self)
+            data = png_bytes(np.asarray(self.buffer_rgba()), self.figure.dpi)
+            if hasattr(filename_or_obj, "write"):
+                filename_or_obj.write(data)
+            else:
+                Path(filename_or_obj).write_bytes(data)
+
+    return ReportCanvas
+
+
 def save_figure(fig, path, dpi: float = FIGURE_DPI) -> Path:
-    """Write ``fig`` as PNG (a fast zlib level: the HTML reports embed the bytes).
+    """Write ``fig`` as PNG (:func:`png_bytes` for the report figures' own canvas).
 
     Parameters
     ----------
@@ -181,7 +371,7 @@ def save_figure(fig, path, dpi: float = FIGURE_DPI) -> Path:
     path = Path(path)
     # unhinted glyphs draw faster, with no visible change at this resolution
     with matplotlib.rc_context({"text.hinting": "no_hinting"}):
-        fig.savefig(path, dpi=dpi, pil_kwargs={"compress_level": 3})
+        fig.savefig(path, dpi=dpi)
     return path
 
 

@@ -14,6 +14,7 @@ the interpolation study.
 
 from __future__ import annotations
 
+import contextlib
 import json
 import sys
 import time
@@ -35,6 +36,7 @@ from ..experiment.scenarios import (
     paper_experiment,
     single_motor_experiment,
 )
+from ..fmi.access3 import open_cosimulation
 from ..plant.model import jacobian
 from ..plant.vocabulary import ERROR_NAMES
 from .figures import FigurePool, scenario_figures
@@ -150,7 +152,7 @@ def _interpolation_phrase(order: int) -> str:
     return ("a hold (zero-order)", "a linear polynomial", "a quadratic polynomial")[order]
 
 
-def _interpolation_study(changes, trials, stream) -> list:
+def _interpolation_study(changes, trials, stream, instances=None) -> list:
     """d-type, 10 trials: each interpolation order at h, and the quadratic at other steps."""
     print("== interpolation of the stored torque between nodes (d-type, 10 trials)",
           file=stream, flush=True)
@@ -163,9 +165,10 @@ def _interpolation_study(changes, trials, stream) -> list:
         if tol is not None:
             ch["tolerance"] = tol
         problem = paper_experiment("d-type", **ch).resolve()
-        res = run_experiment(problem)
+        instance = None if instances is None else instances.of(problem)
+        res = run_experiment(problem, instance=instance)
         m = res.summary.get("final_max_abs", [None] * 4)
-        ver = (verify_feedforward(problem, res.records[-1].u_ff, VERIFY_TOLERANCE)
+        ver = (verify_feedforward(problem, res.records[-1].u_ff, VERIFY_TOLERANCE, instance)
                if res.records else [None] * 4)
         rows.append({"interpolation": INTERPOLATION_NAMES[order], "h": h,
                      "tolerance": problem.experiment.tolerance, "trials": res.run.completed,
@@ -213,27 +216,9 @@ def reproduce(out="out/reproduce", trials: int = 20, horizon: float = 3.0, step:
     rep = Reproduction()
     doc_sections = []
     pool = FigurePool()
-    for key, (title, exp) in _experiments(keys, changes, extras).items():
-        print(f"== {title}", file=stream, flush=True)
-        problem = exp.resolve()
-        t0 = time.perf_counter()
-        res = run_experiment(problem, progress=trial_printer(key, exp.trials, stream))
-        rep.results[key], rep.titles[key] = res, title
-        rep.timings[key] = {"trials": res.run.completed, "wall_s": time.perf_counter() - t0,
-                            "step_loop_s": res.run.step_time}
-        if res.run.stopped:
-            print(f"[{key}] stopped: {res.run.stopped}", file=stream, flush=True)
-        if verify and res.records and problem.hardware is None:   # noise: nothing to verify
-            rep.verified[key] = verify_feedforward(problem, res.records[-1].u_ff,
-                                                   VERIFY_TOLERANCE)
-        figs = scenario_figures(res, out, key, title, PAPER_FIGURES.get(key),
-                                rep.verified.get(key), PAPER_TABLE2.get(key), VERIFY_TOLERANCE,
-                                pool)
-        doc_sections.append((title, _section_text(res, rep.verified.get(key)), figs))
-        (out / f"{key}_metrics.json").write_text(json.dumps(
-            {"config": exp.to_dict(), **res.to_json()}, indent=2))
-    if extras:
-        rep.interpolation = _interpolation_study(changes, trials, stream)
+    with contextlib.ExitStack() as instances:
+        _run_all(rep, doc_sections, pool, _Instances(instances), out, keys, changes, extras,
+                 verify, stream)
     loops = single_motor_loops({k: rep.results[k] for k in ("single-motor", "single-motor-hold",
                                                              "single-motor-fmu")
                                 if k in rep.results})
@@ -249,6 +234,55 @@ def reproduce(out="out/reproduce", trials: int = 20, horizon: float = 3.0, step:
     _document(rep, keys, loops, doc_sections, trials).write(out)
     print(f"wrote {out / 'report.html'} and {out / 'report.md'}", file=stream, flush=True)
     return rep
+
+
+class _Instances:
+    """One FMU instance per FMU file for all the runs of a report, closed with ``stack``.
+
+    Each run resets the instance it is given (FMI 2.0 reset: the state of a fresh one), so
+    the scenarios and their verifications share one instance instead of extracting and
+    loading the FMU again for each.
+    """
+
+    def __init__(self, stack: contextlib.ExitStack):
+        self._stack = stack
+        self._open: dict[str, object] = {}
+
+    def of(self, problem):
+        """The instance of ``problem``'s FMU."""
+        key = str(problem.fmu_path)
+        if key not in self._open:
+            self._open[key] = self._stack.enter_context(
+                contextlib.closing(open_cosimulation(problem.fmu_path)))
+        return self._open[key]
+
+
+def _run_all(rep: Reproduction, doc_sections: list, pool: FigurePool, instances: _Instances,
+             out: Path, keys, changes, extras, verify, stream) -> None:
+    """Run, verify and draw each scenario, then the interpolation study (``extras``)."""
+    for key, (title, exp) in _experiments(keys, changes, extras).items():
+        print(f"== {title}", file=stream, flush=True)
+        problem = exp.resolve()
+        t0 = time.perf_counter()
+        res = run_experiment(problem, progress=trial_printer(key, exp.trials, stream),
+                             instance=instances.of(problem))
+        rep.results[key], rep.titles[key] = res, title
+        rep.timings[key] = {"trials": res.run.completed, "wall_s": time.perf_counter() - t0,
+                            "step_loop_s": res.run.step_time}
+        if res.run.stopped:
+            print(f"[{key}] stopped: {res.run.stopped}", file=stream, flush=True)
+        if verify and res.records and problem.hardware is None:   # noise: nothing to verify
+            rep.verified[key] = verify_feedforward(problem, res.records[-1].u_ff,
+                                                   VERIFY_TOLERANCE, instances.of(problem))
+        figs = scenario_figures(res, out, key, title, PAPER_FIGURES.get(key),
+                                rep.verified.get(key), PAPER_TABLE2.get(key), VERIFY_TOLERANCE,
+                                pool)
+        doc_sections.append((title, _section_text(res, rep.verified.get(key)), figs))
+        (out / f"{key}_metrics.json").write_text(json.dumps(
+            {"config": exp.to_dict(), **res.to_json()}, indent=2))
+    if extras:
+        rep.interpolation = _interpolation_study(changes, trials=changes["trials"],
+                                                 stream=stream, instances=instances)
 
 
 def _paper_loop_numbers(res: ExperimentResult) -> tuple[float, float]:

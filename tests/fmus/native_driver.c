@@ -69,7 +69,9 @@ int main(void) {
         FAIL("open trial failed: status %d where %d step %ld", fail.status, fail.where, fail.step);
     for (int j = 0; j < 4; j++) if (!isfinite(out[N][j])) FAIL("open trial output not finite");
 
-    IlcSampledController ctl = {4, &gain[0][0], weight, &ref[0][0], quantum, &noise[0][0], 3, 1};
+    const double previous[2][2] = {{0.0, 0.1}, {-0.2, 0.05}};
+    IlcSampledController ctl = {4, &gain[0][0], weight, &ref[0][0], quantum, &noise[0][0], 3, 1,
+                                &previous[0][0]};
     if (initialise(c, -1.0)) FAIL("initialise");
     if (ilc_trial_sampled(fns, c, N, t, h, vr_in, 2, &values[0][0], &base[0][0], vr_der, order,
                           4, &der[0][0], vr_out, 4, &out[0][0], &ctl, &fail))
