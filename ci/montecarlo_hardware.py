@@ -84,6 +84,11 @@ def _certificate(loop, variation, sweep, Q, want_rho):
     return rho, nrm, k
 
 
+def _predicted(rho: float, norm: float) -> str:
+    """What the certificate predicts: ``||T||_2 < 1`` or ``rho(T) < 1`` (NaN: not computed)."""
+    return "converges" if norm < 1.0 or (not np.isnan(rho) and rho < 1.0) else "diverges"
+
+
 def _rate(du) -> float:
     """Measured contraction per trial: ``(du_K / du_1)^(1 / (K - 1))``."""
     if len(du) < 2 or not np.all(np.isfinite(du)):
@@ -154,8 +159,8 @@ def main(argv=None) -> int:
             lin_rate = _rate(_linear_run(loop, lagged, Q, sweep, args.trials, acting))
             lin = _verdict(lin_rate, args.trials, args.trials)
             counts[fmu] += 1
-            predicted = "converges" if min(rho, nrm) < 1.0 else "diverges"
-            predicted_lag = "converges" if min(rho_lag, nrm_lag) < 1.0 else "diverges"
+            predicted = _predicted(rho, nrm)
+            predicted_lag = _predicted(rho_lag, nrm_lag)
             if (fmu == "converges") != (predicted == "converges"):
                 disagree.append(f"{v.label}: certificate rho {rho:.4g}, ||T|| {nrm:.4g} -> "
                                 f"{predicted}, FMU run {fmu}")

@@ -282,7 +282,13 @@ def test_montecarlo_script_runs(capsys):
     assert mod.main(["--samples", "1", "--no-vertices", "--trials", "4", "--horizon", "0.1",
                      "--scenario", "hardware"]) == 0
     out = capsys.readouterr().out
-    assert "nominal" in out and "LHS 1" in out and "summary: hardware: 2/2 converge" in out
+    assert "nominal" in out and "LHS 1" in out
+    assert "summary: hardware: 2/2 converge, 0 disagreements" in out
+    # rho is computed only where the norm does not certify: the verdict must not need it
+    assert mod._predicted(float("nan"), 0.5) == "converges"
+    assert mod._predicted(0.9, 1.2) == "converges"
+    assert mod._predicted(float("nan"), 1.2) == "diverges"
+    assert mod._predicted(1.01, 1.2) == "diverges"
 
 
 @pytest.mark.parametrize("delay, K_prev", [(1, None), (1, 0.4), (0, 0.3)])
@@ -357,3 +363,35 @@ def test_floor_needs_noise_and_norm_of_a_long_square_map():
         hw.trial_map(_loop(1, n=31), None, sweep)
     M = np.random.default_rng(2).standard_normal((hw.DENSE_LIMIT + 5,) * 2)
     assert hw.norm2(M) == pytest.approx(np.linalg.svd(M, compute_uv=False)[0], rel=1e-12)
+
+
+@pytest.mark.fmu
+def test_fmu_updates_contract_within_the_certified_norm():
+    """The FMU run's feedforward updates shrink by at most ||T||_2 per trial.
+
+    ``hardware-noise-free`` on a 1 s trial with the wheel pre-spun so that it
+    never reverses (away from the smoothed Coulomb friction's steep middle the
+    actuator is linear enough): ``du_k = u_{k+1} - u_k`` obeys
+    ``||du_k|| <= ||T||_2 ||du_{k-1}||`` in every trial above the floor, and
+    the theta1 error falls every trial until it reaches the integrator's.
+    """
+    from ilc.experiment.run import run_experiment
+    from ilc.reports.hardware_study import fmu_variation, hardware_loop, hardware_problem, law_parts
+
+    p = hardware_problem("hardware-noise-free", 1.0, trials=8,
+                         **{"hardware.wheel_prespin": -300.0})
+    loop = hardware_loop(p)
+    Q, sweep = law_parts(p, loop)
+    tmap = hw.trial_map(loop, fmu_variation(p), sweep, Q)
+    k = tmap.acting()
+    norm = tmap.certificate(weighted=False)["norm"]
+    assert norm < 1.0
+    res = run_experiment(p, keep_traces="all")
+    assert res.run.completed == 8
+    u = np.array([r.u_ff[:k, 1] for r in res.records])
+    du = np.linalg.norm(np.diff(u, axis=0), axis=1)
+    above = du[1:] > 1e-9 * du[0]
+    assert above.sum() >= 5
+    assert np.all((du[1:] <= norm * du[:-1])[above])
+    e1 = [m.max_abs_error[0] for m in res.metrics]
+    assert all(b < a for a, b in zip(e1[:4], e1[1:4], strict=False))
