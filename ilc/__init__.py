@@ -21,45 +21,33 @@ problem, scenarios, runs), :mod:`ilc.reports` (renderer, reproduction,
 analysis report), :mod:`ilc.batch` (plans, Dask workers, the results store) and
 :mod:`ilc.cli`.
 
-``import ilc`` imports neither scipy nor matplotlib: the laws and analyses
-that need scipy (``ilc.NormOptimal``, the lifted models) load on first use,
+``import ilc`` imports nothing but this file: every name below (and every
+sub-package) loads on first use, so a command starts, and answers Ctrl-C,
+before the package's dependencies are imported; scipy comes with the laws
+and analyses that need it (``ilc.NormOptimal``, the lifted models),
 matplotlib where a figure is drawn.
 """
 
-from .batch import Plan, load_plan, run_batch
-from .errors import BuildError, ConfigurationError, FMUError, ILCError, SolverError
-from .experiment import (
-    Experiment,
-    ExperimentResult,
-    LawConfig,
-    Problem,
-    TrialMetrics,
-    load_experiment,
-    run_experiment,
-    scenario,
-)
-from .experiment.scenarios import SCENARIOS
-from .laws import (
-    LAWS,
-    PD,
-    Combined,
-    CurrentCycle,
-    D,
-    Gain,
-    LearningLaw,
-    LiftedParts,
-    P,
-    PaperSteps,
-    PreviousCycle,
-    QFilter,
-    Repeat,
-    TrialRecord,
-    law_class,
-    register_law,
-)
-from .master import TrialRunner, run_ilc
-from .plant import Actuation, upright_model
-from .version import __version__
+from ._lazy import lazy_exports
+
+#: where each exported name lives (a sub-package or module of ``ilc``)
+_EXPORTS = {
+    **dict.fromkeys(("Plan", "load_plan", "run_batch"), "batch"),
+    **dict.fromkeys(("BuildError", "ConfigurationError", "FMUError", "ILCError",
+                     "SolverError"), "errors"),
+    **dict.fromkeys(("Experiment", "ExperimentResult", "LawConfig", "Problem", "TrialMetrics",
+                     "load_experiment", "run_experiment", "scenario"), "experiment"),
+    "SCENARIOS": "experiment.scenarios",
+    **dict.fromkeys(("LAWS", "PD", "Combined", "CurrentCycle", "D", "Gain", "LearningLaw",
+                     "LiftedParts", "P", "PaperSteps", "PreviousCycle", "QFilter", "Repeat",
+                     "TrialRecord", "law_class", "register_law", "NormOptimal"), "laws"),
+    **dict.fromkeys(("TrialRunner", "run_ilc"), "master"),
+    **dict.fromkeys(("Actuation", "upright_model"), "plant"),
+    "__version__": "version",
+}
+#: the sub-packages and modules reachable as ``ilc.<name>`` before they are imported
+_SUBMODULES = ("plant", "fmi", "analysis", "laws", "master", "experiment", "reports", "batch",
+               "cli", "errors", "validate", "version")
 
 __all__ = ["Plan", "load_plan", "run_batch", "Experiment", "LawConfig", "Problem",
            "ExperimentResult", "TrialMetrics",
@@ -70,15 +58,4 @@ __all__ = ["Plan", "load_plan", "run_batch", "Experiment", "LawConfig", "Problem
            "ILCError", "ConfigurationError", "FMUError", "BuildError", "SolverError",
            "__version__"]
 
-
-def __getattr__(name):
-    if name == "NormOptimal":   # its module imports scipy: loaded on first use
-        from .laws import NormOptimal
-
-        globals()[name] = NormOptimal
-        return NormOptimal
-    raise AttributeError(f"module {__name__!r} has no attribute {name!r}")
-
-
-def __dir__():
-    return sorted(set(globals()) | set(__all__))
+__getattr__, __dir__ = lazy_exports(globals(), _EXPORTS, _SUBMODULES)

@@ -180,3 +180,40 @@ def test_a_signal_during_the_final_write_waits_for_the_folder():
         steps.append("renamed")
     assert steps[-1] == "renamed"
     assert signal.getsignal(signal.SIGINT) is signal.default_int_handler   # restored
+
+
+_INTERRUPT_IMPORT = """
+import sys
+class Interrupt:                # Ctrl-C arriving while the command line is imported
+    def find_spec(self, name, path=None, target=None):
+        if name == "ilc.cli.main":
+            raise KeyboardInterrupt
+        return None
+sys.meta_path.insert(0, Interrupt())
+from ilc._entry import main
+sys.exit(main())
+"""
+
+
+def test_ctrl_c_while_the_command_line_imports_is_one_line():
+    """The console script's entry: an interrupt during start-up exits 130 with one line."""
+    proc = subprocess.run([sys.executable, "-c", _INTERRUPT_IMPORT], capture_output=True,
+                          text=True, timeout=60)
+    assert proc.returncode == 130
+    assert proc.stderr.strip() == "ilc: interrupted while starting; nothing was done"
+    assert "Traceback" not in proc.stderr
+
+
+def test_the_console_script_is_the_start_up_safe_entry():
+    """``ilc`` runs ilc._entry:main, which imports no part of the package but its errors."""
+    import tomllib
+    from pathlib import Path
+
+    root = Path(__file__).resolve().parents[1]
+    scripts = tomllib.loads((root / "pyproject.toml").read_text())["project"]["scripts"]
+    assert scripts["ilc"] == "ilc._entry:main"
+    code = ("import sys, ilc._entry; "
+            "print(sorted(m for m in sys.modules if m.startswith('ilc')))")
+    out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True,
+                         timeout=60, check=True).stdout
+    assert out.strip() == str(["ilc", "ilc._entry", "ilc._lazy", "ilc.errors"])
