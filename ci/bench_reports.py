@@ -100,8 +100,9 @@ def reproduce_cpu(repeat: int = 3, tree: Path = ROOT) -> list[float]:
     -------
     list of float
     """
-    tmp = Path(tempfile.mkdtemp(prefix="bench_reports_"))
-    return [_cpu_of(_reproduce_cmd(tree, tmp / f"out-{i}"), _env()) for i in range(repeat)]
+    with tempfile.TemporaryDirectory(prefix="bench_reports_") as tmp:
+        return [_cpu_of(_reproduce_cmd(tree, Path(tmp) / f"out-{i}"), _env())
+                for i in range(repeat)]
 
 
 def _reproduce_cmd(tree: Path, out: Path) -> list[str]:
@@ -127,7 +128,11 @@ def main(argv=None) -> int:
     ap.add_argument("--repeat", type=int, default=3)
     ap.add_argument("--baseline", help="git revision to compare with (e.g. HEAD)")
     args = ap.parse_args(argv)
-    tmp = Path(tempfile.mkdtemp(prefix="bench_reports_"))
+    with tempfile.TemporaryDirectory(prefix="bench_reports_") as tmp:
+        return _main(args, Path(tmp))
+
+
+def _main(args, tmp: Path) -> int:
     trees = {"now": ROOT}
     if args.baseline:
         old = tmp / "baseline"
@@ -160,9 +165,9 @@ def main(argv=None) -> int:
     env = _env()
     print(f"import ilc imports (of {', '.join(HEAVY)}): "
           f"{_heavy_imports(env, 'import ilc') or 'none'}")
-    run_code = ("import tempfile; from ilc.cli.main import main; "
+    run_code = ("from ilc.cli.main import main; "
                 "main(['run', '--scenario', 'pd-type', '--trials', '2', '--horizon', '0.2', "
-                "'--out', tempfile.mkdtemp(), '--quiet'])")
+                f"'--out', {str(tmp / 'run')!r}, '--quiet'])")
     print(f"ilc run (pd-type) imports: {_heavy_imports(env, run_code) or 'none'}")
     return 0
 

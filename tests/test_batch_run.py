@@ -54,7 +54,9 @@ def test_dask_workers_match_the_in_process_run_bitwise(in_process, tmp_path, mon
 
 def test_stale_worker_folders_are_removed(tmp_path):
     """A killed worker's folder goes with the next worker; live and foreign ones stay."""
-    from ilc.batch.worker import remove_stale_folders
+    import fcntl
+
+    from ilc.batch.worker import LOCK_NAME, remove_stale_folders
 
     dead = subprocess.Popen([sys.executable, "-c", "pass"])
     dead.wait()
@@ -63,8 +65,17 @@ def test_stale_worker_folders_are_removed(tmp_path):
     foreign = tmp_path / "ilc-worker-notapid"
     for d in (stale, live, foreign):
         (d / "sub").mkdir(parents=True)
-    assert remove_stale_folders(tmp_path) == [stale]
-    assert not stale.exists() and live.exists() and foreign.exists()
+    # a dead id whose folder is still locked: another PID namespace's live worker
+    locked = tmp_path / f"ilc-worker-{dead.pid}-locked"
+    locked.mkdir()
+    fd = os.open(locked / LOCK_NAME, os.O_RDWR | os.O_CREAT)
+    fcntl.flock(fd, fcntl.LOCK_EX)
+    try:
+        assert remove_stale_folders(tmp_path) == [stale]
+    finally:
+        os.close(fd)
+    assert not stale.exists() and live.exists() and foreign.exists() and locked.exists()
+    assert remove_stale_folders(tmp_path) == [locked]      # unlocked now: its owner is gone
 
 
 def test_rerun_skips_what_is_stored_and_a_changed_plan_adds_only_new(in_process, tmp_path):

@@ -208,7 +208,7 @@ def test_hardware_section_is_formatted_from_the_study():
     for v in (study.plant.rho, study.design.rho, study.robust["worst_rho"]):
         assert fmt(v, 4) in md
     assert fmt(study.plant.floor_rms) in md and "Uncertainty set, on a 0.1 s trial: 35 plants" in md
-    assert "--hardware full` certifies the scenario's 3 s trial" in md
+    assert "--hardware full` certifies the scenario's own 3 s trial" in md
 
 
 @pytest.mark.fmu
@@ -330,7 +330,7 @@ def test_trial_map_equals_the_dense_lifted_map(delay, K_prev):
     assert cf["norm"] == pytest.approx(cd["norm"], rel=1e-10)
     fd, ff = dense.floor(draws=200), fast.floor(draws=200)
     assert np.allclose(ff["std"], fd["std"], rtol=1e-9, atol=0)
-    assert ff["max"] == pytest.approx(fd["max"], rel=1e-3)     # Cholesky of an ill-posed cov
+    assert ff["max"] == pytest.approx(fd["max"], rel=1e-6)
     rd = hw.robust_certificate(loop, Q, L, [v])
     rf = hw.robust_certificate(loop, Q, sweep, [v])
     assert rf.rho[0] == pytest.approx(rd.rho[0], rel=1e-10)
@@ -395,3 +395,25 @@ def test_fmu_updates_contract_within_the_certified_norm():
     assert np.all((du[1:] <= norm * du[:-1])[above])
     e1 = [m.max_abs_error[0] for m in res.metrics]
     assert all(b < a for a, b in zip(e1[:4], e1[1:4], strict=False))
+
+
+@pytest.mark.fmu
+def test_hardware_checks_script_runs(capsys):
+    """ci/hardware_checks.py prints the model accuracy and the contraction table."""
+    import importlib.util
+    from pathlib import Path
+
+    path = Path(__file__).resolve().parents[1] / "ci" / "hardware_checks.py"
+    spec = importlib.util.spec_from_file_location("hardware_checks", path)
+    mod = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(mod)
+    assert mod.main(["--trials", "3"]) == 0
+    out = capsys.readouterr().out
+    acc = {}
+    for name in ("with K_prev (as it runs)", "without K_prev", "without the delay"):
+        line = next(ln for ln in out.splitlines() if ln.strip().startswith(name))
+        acc[name] = float(line.split()[-1])
+    assert acc["with K_prev (as it runs)"] < 1e-4
+    assert min(acc["without K_prev"], acc["without the delay"]) > 10 * acc[
+        "with K_prev (as it runs)"]
+    assert "from rest: ||T||_2 = " in out and "pre-spun to -300 rad/s" in out

@@ -232,6 +232,10 @@ def test_the_sampled_loop_check_sees_k_prev_and_the_delay():
     rho = sampled_loop_radius(sys, p.feedback, p.step, p.horizon, p.actuation, delay=1)["rho"]
     assert rho == pytest.approx(float(np.max(np.abs(np.linalg.eigvals(model.A)))), abs=1e-12)
     assert p.check_sampled_loop() == pytest.approx(rho)
+    # the free wheel keeps an eigenvalue 1 in both: the loop's own states tell K_prev apart
+    without = SampledDelayedModel(p.design, p.step, 10, Gain(p.feedback.K), delay=1)
+    assert model.loop_radius < 0.99 and without.loop_radius < 0.99
+    assert abs(model.loop_radius - without.loop_radius) > 1e-3
     # a previous-output gain above 1 makes the controller's own state grow
     unstable = Gain(p.feedback.K, K_prev=[[0.0, 0.0], [0.0, 1.5]])
     with pytest.raises(ConfigurationError, match="sampled feedback is unstable"):
@@ -239,3 +243,15 @@ def test_the_sampled_loop_check_sees_k_prev_and_the_delay():
     with pytest.raises(ConfigurationError, match="sampled feedback is unstable"):
         check_sampled_loop(sys, unstable, p.step, p.horizon, p.actuation, delay=0)
     assert p.controller()["K_prev"][0, 0] == p.feedback.K_prev[MOTOR, MOTOR] != 0
+
+
+def test_the_generic_trial_model_refuses_a_previous_output_gain():
+    """TrialModel has no controller state: a K_prev gain is refused, not silently dropped."""
+    from ilc.analysis.lifted import TrialModel
+
+    p = ilc.scenario("hardware").resolve()
+    sys = ilc.plant.upright_model(p.design, p.actuation)
+    with pytest.raises(ConfigurationError, match="K_prev"):
+        TrialModel(sys, p.step, 20, feedback=p.feedback, placement="master", interpolation=0)
+    TrialModel(sys, p.step, 20, feedback=Gain(p.feedback.K), placement="master",
+               interpolation=0)

@@ -1,10 +1,9 @@
 """The report figures' own rendering shortcuts give matplotlib's pixels (issue 9).
 
 ``ilc reproduce`` draws its twelve figures on a canvas that writes PNGs with one row
-filter (:func:`ilc.reports.render.png_bytes`) and replays the glyphs of a text drawn
-before at the same place, and lists each axes' lines with
-:func:`ilc.reports.render.side_legend` instead of a matplotlib legend.  The first two
-must not change a pixel; the legend must list every labelled line, in order, beside the
+filter (:func:`ilc.reports.render.png_bytes`), and lists each axes' lines with
+:func:`ilc.reports.render.side_legend` instead of a matplotlib legend.  The first must
+not change a pixel; the legend must list every labelled line, in order, beside the
 axes.
 """
 
@@ -59,27 +58,20 @@ def test_png_bytes_decode_to_the_canvas_pixels(tmp_path):
         assert img.mode == "RGB" and np.array_equal(np.asarray(img), opaque[:, :, :3])
 
 
-def test_replayed_texts_are_matplotlibs_pixels():
-    """Drawn twice on the report canvas (the second time from the glyph cache), a figure
-    has the pixels of the same figure on matplotlib's own Agg canvas."""
+def test_report_canvas_draws_matplotlibs_pixels():
+    """A figure on the report canvas has the pixels of the same figure on matplotlib's
+    own Agg canvas (the canvas changes only how the PNG is written)."""
     fig, _ = new_figure(5.0, 3.0, (0.9, 1.8, 0.5, 0.45))
     _draw(fig)
     side_legend(fig.axes[0])
     first = _pixels(fig)
-    recorded = len(fig.canvas._texts)
-    assert recorded                     # the texts were recorded ...
-    second = _pixels(fig)               # ... and replayed, none drawn anew
-    assert len(fig.canvas._texts) == recorded
     stock = Figure(figsize=(5.0, 3.0))
     FigureCanvasAgg(stock)
     stock.subplots()
     stock.subplots_adjust(left=0.9 / 5, right=1 - 1.8 / 5, bottom=0.5 / 3, top=1 - 0.45 / 3)
     _draw(stock)
     side_legend(stock.axes[0])
-    reference = _pixels(stock)
-    assert np.array_equal(first, reference) and np.array_equal(second, reference)
-    fig.axes[0].set_ylabel("another label (rad)")      # new text: drawn, not replayed
-    assert not np.array_equal(_pixels(fig), reference)
+    assert np.array_equal(first, _pixels(stock))
 
 
 def test_side_legend_lists_every_labelled_line_beside_the_axes():

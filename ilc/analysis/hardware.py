@@ -68,7 +68,7 @@ from ..errors import ConfigurationError
 from ..plant.model import jacobian, plant_parameters
 from ..plant.vocabulary import N_STATES, Actuation
 from .lifted import lifted_matrix
-from .sampled import zoh
+from .sampled import sampled_loop_matrix, zoh
 
 __all__ = ["PlantVariation", "UNCERTAIN_PARAMETERS", "UNCERTAINTY", "LAG_TIME_CONSTANT",
            "continuous_model", "sampled_closed_loop", "HardwareLoop", "HardwareMap",
@@ -200,20 +200,12 @@ def sampled_closed_loop(A: ArrayLike, B: ArrayLike, C: ArrayLike, K: ArrayLike, 
         raise ConfigurationError(f"K_prev must be finite, got {K_prev!r}")
     Ad, Bd = zoh(A, B, float(h))
     nz, m = Ad.shape[0], Bd.shape[1]
-    if delay == 0 and K_prev == 0.0:
-        return Ad - Bd @ K @ C, Bd, -Bd @ K, C
+    Phi = sampled_loop_matrix(Ad, Bd, K @ C, 1.0, K_prev * np.eye(m), delay)
+    if Phi.shape[0] == nz:
+        return Phi, Bd, -Bd @ K, C
     # the state carries the controller's last output: pending (delay 1) or applied (delay 0)
-    Phi = np.zeros((nz + m, nz + m))
-    Phi[:nz, :nz] = Ad
-    Phi[nz:, :nz] = -K @ C
-    Phi[nz:, nz:] = -K_prev * np.eye(m)
     Bu = np.vstack([Bd, np.zeros((m, m))])
-    Bn = np.vstack([np.zeros((nz, C.shape[0])), -K])
-    if delay == 0:      # c_i acts at once: the plant sees the new output row
-        Phi[:nz] += Bd @ Phi[nz:]
-        Bn[:nz] = -Bd @ K
-    else:
-        Phi[:nz, nz:] = Bd
+    Bn = np.vstack([np.zeros((nz, C.shape[0])) if delay else -Bd @ K, -K])
     return Phi, Bu, Bn, np.hstack([C, np.zeros((C.shape[0], m))])
 
 
@@ -586,12 +578,15 @@ class TrialMap:
 def _max_draws(cov: np.ndarray, draws: int, seed: int) -> np.ndarray:
     """``max_i |e_i|`` of ``draws`` Gaussian trials ``e ~ N(0, cov)``.
 
-    A Cholesky factor (``N^3 / 3``) where ``cov`` is numerically definite,
-    otherwise the eigendecomposition's square root (semi-definite).
+    A Cholesky factor (``N^3 / 3``) of ``cov`` plus ``1e-12 max(diag)`` on its
+    diagonal, so that covariances equal to round-off take the same route (the
+    jitter moves a standard deviation by at most ``1e-6`` of the largest);
+    the eigendecomposition's square root only if that still fails.
     """
     z = np.random.default_rng(seed).standard_normal((cov.shape[0], draws))
+    jitter = 1e-12 * float(np.max(np.diag(cov)))
     try:
-        F = np.linalg.cholesky(cov)
+        F = np.linalg.cholesky(cov + jitter * np.eye(cov.shape[0]))
     except np.linalg.LinAlgError:
         lam, V = np.linalg.eigh(cov)
         F = V * np.sqrt(np.clip(lam, 0.0, None))

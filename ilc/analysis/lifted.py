@@ -709,6 +709,11 @@ class TrialModel:
         K = None
         rate = 0.0
         if feedback is not None:
+            if np.any(getattr(feedback, "K_prev", 0.0)):
+                # its state would be missing here: the model would not be the loop that runs
+                raise ConfigurationError("the trial model has no state for the feedback's "
+                                         "previous-output gain K_prev: use the hardware "
+                                         "laws' SampledDelayedModel")
             K = act.restrict(feedback.K)
             rate = float(feedback.rate)
         self.time_invariant = K is None or rate == 0.0

@@ -39,7 +39,7 @@ if TYPE_CHECKING:   # the laws import the analysis: no import of them at run tim
 
 __all__ = ["zoh", "gain_weights", "growth_margin", "LoopStability", "loop_stability",
            "largest_step", "critical_step", "sampled_loop_radius", "digital_gain_limit",
-           "check_sampled_loop", "model_actuation"]
+           "check_sampled_loop", "model_actuation", "sampled_loop_matrix"]
 
 
 def zoh(A, B, h: float) -> tuple[np.ndarray, np.ndarray]:
@@ -58,11 +58,32 @@ def _rho(M) -> float:
     return float(np.max(np.abs(np.linalg.eigvals(M)))) if np.size(M) else 0.0
 
 
-def _loop_matrix(Ad, Bd, K, w, K_prev=None, delay=0) -> np.ndarray:
-    """The sampled loop ``c_i = w K e_i - K_prev c_{i-1}`` (applied at ``i + delay``).
+def sampled_loop_matrix(Ad, Bd, K, w: float = 1.0, K_prev=None, delay: int = 0
+                        ) -> np.ndarray:
+    """The sampled loop ``c_i = w K e_i - K_prev c_{i-1}``, applied at sample ``i + delay``.
 
-    ``Ad - w Bd K`` without ``K_prev`` and delay; otherwise the state is
-    augmented by the controller's previous output (the pending one with a delay).
+    With ``e = -x`` (deviation coordinates): ``Ad - w Bd K`` without
+    ``K_prev`` and delay; otherwise the state is ``[x; c_{i-1}]``, augmented by
+    the controller's previous output (the pending one with a delay).  The
+    one definition of that loop: the stability criterion here, the hardware
+    certificates (:func:`ilc.analysis.hardware.sampled_closed_loop`) and the
+    hardware law's model (:class:`ilc.laws.hardware.SampledDelayedModel`).
+
+    Parameters
+    ----------
+    Ad, Bd : array_like
+        The held plant, ``(n, n)`` and ``(n, m)``.
+    K : array_like, shape (m, n)
+        Gain on the states.
+    w : float
+        Gain weight ``exp(n t)``.
+    K_prev : array_like, shape (m, m), optional
+        Gain on the previous output (None or zeros: none).
+    delay : {0, 1}
+
+    Returns
+    -------
+    ndarray, shape (n, n) or (n + m, n + m)
     """
     if delay == 0 and (K_prev is None or not np.any(K_prev)):
         return Ad - w * Bd @ K
@@ -185,7 +206,7 @@ def loop_stability(A: ArrayLike, B: ArrayLike, K: ArrayLike, rate: float, h: flo
     for w in gain_weights(rate, horizon):
         poles = np.linalg.eigvals(A - w * B @ K)
         rho_c = float(np.max(np.abs(np.exp(poles * h))))
-        rho = _rho(_loop_matrix(Ad, Bd, K, w, K_prev, delay))
+        rho = _rho(sampled_loop_matrix(Ad, Bd, K, w, K_prev, delay))
         allowed = max(1.0, rho_c) * (1.0 + margin)
         if worst is None or rho / allowed > worst.rho / worst.allowed:
             worst = LoopStability(h, rho <= allowed, rho, allowed, w,
@@ -299,7 +320,7 @@ def sampled_loop_radius(sys: control.StateSpace, gain: Gain | ArrayLike, h: floa
     Ad, Bd = zoh(A, B, float(h))
     Kc = _previous_gain(gain, B, actuation)
     weights = gain_weights(rate, horizon)
-    rhos = [_rho(_loop_matrix(Ad, Bd, K, w, Kc, delay)) for w in weights]
+    rhos = [_rho(sampled_loop_matrix(Ad, Bd, K, w, Kc, delay)) for w in weights]
     poles = np.linalg.eigvals(A - weights[-1] * B @ K)
     return {"rho": max(rhos), "rho_by_weight": dict(zip(weights, rhos, strict=True)),
             "continuous_poles": poles,

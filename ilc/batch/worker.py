@@ -13,6 +13,7 @@ the divergence guard a ``diverged`` one.
 from __future__ import annotations
 
 import atexit
+import fcntl
 import hashlib
 import io
 import os
@@ -35,7 +36,8 @@ from ..fmi.access3 import FMU3, fmi_version
 from .outcome import Outcome
 
 __all__ = ["FMUPackage", "Task", "WorkerFMUs", "worker_fmus", "close_worker_fmus",
-           "remove_stale_folders", "run_task", "fmu_package", "TRACES", "FOLDER_PREFIX"]
+           "remove_stale_folders", "run_task", "fmu_package", "TRACES", "FOLDER_PREFIX",
+           "LOCK_NAME"]
 
 #: the trace arrays kept per experiment (stacked over its trials)
 TRACES = ("u_ff", "tau", "disturbance", "y", "y_ref", "error")
@@ -95,6 +97,25 @@ class Task:
 FOLDER_PREFIX = "ilc-worker-"
 
 
+#: the file each worker keeps locked (``flock``) in its folder while it runs
+LOCK_NAME = ".owner.lock"
+
+
+def _locked_by_another(folder: Path) -> bool:
+    """Whether a running process holds the folder's owner lock (False: no lock file)."""
+    try:
+        fd = os.open(folder / LOCK_NAME, os.O_RDONLY)
+    except OSError:
+        return False
+    try:
+        fcntl.flock(fd, fcntl.LOCK_EX | fcntl.LOCK_NB)
+    except OSError:
+        return True
+    finally:
+        os.close(fd)            # closing releases a lock taken here
+    return False
+
+
 def _alive(pid: int) -> bool:
     try:
         os.kill(pid, 0)
@@ -111,8 +132,10 @@ def remove_stale_folders(parent: str | Path | None = None) -> list[Path]:
     A worker that is killed (a crashed FMU, SIGKILL, a Dask nanny's
     restart) runs no exit handler, so its folder stays; the next worker on
     the machine removes it.
-    Only folders named ``ilc-worker-<pid>-*`` of this user whose process is
-    gone are touched.
+    Only folders named ``ilc-worker-<pid>-*`` of this user are touched, and
+    only when no process holds their owner lock (:data:`LOCK_NAME`, which a
+    worker keeps while it runs: a process id alone can be another
+    container's) and no process of that id runs here.
 
     Parameters
     ----------
@@ -129,6 +152,8 @@ def remove_stale_folders(parent: str | Path | None = None) -> list[Path]:
     for folder in parent.glob(f"{FOLDER_PREFIX}*-*"):
         pid = folder.name[len(FOLDER_PREFIX):].split("-", 1)[0]
         if not pid.isdigit() or int(pid) == os.getpid() or _alive(int(pid)):
+            continue
+        if _locked_by_another(folder):
             continue
         try:
             if folder.stat().st_uid != os.getuid():
@@ -151,6 +176,9 @@ class WorkerFMUs:
     def __init__(self):
         remove_stale_folders()
         self._root = Path(tempfile.mkdtemp(prefix=f"{FOLDER_PREFIX}{os.getpid()}-"))
+        # held until the process ends: tells a live worker from a dead one's leftovers
+        self._owner_lock = os.open(self._root / LOCK_NAME, os.O_RDWR | os.O_CREAT, 0o600)
+        fcntl.flock(self._owner_lock, fcntl.LOCK_EX | fcntl.LOCK_NB)
         self._fmus: dict[str, FMU] = {}
         self._instances: dict[tuple[str, int], CoSimulation] = {}
         self._lock = threading.RLock()
@@ -226,6 +254,9 @@ class WorkerFMUs:
         self._instances.clear()
         self._fmus.clear()
         shutil.rmtree(self._root, ignore_errors=True)
+        if self._owner_lock is not None:
+            os.close(self._owner_lock)
+            self._owner_lock = None
 
 
 _FMUS: WorkerFMUs | None = None

@@ -37,7 +37,7 @@ from __future__ import annotations
 import numpy as np
 from scipy.sparse.linalg import LinearOperator
 
-from ..analysis.sampled import zoh
+from ..analysis.sampled import sampled_loop_matrix, zoh
 from ..errors import ConfigurationError
 from ..plant.model import jacobian
 from ..plant.vocabulary import INPUT_NAMES, N_INPUTS, N_STATES, STATE_NAMES, Actuation
@@ -157,16 +157,9 @@ class SampledDelayedModel:
         K = np.asarray(feedback.K, float)[MOTOR:MOTOR + 1]
         Kc = np.asarray(getattr(feedback, "K_prev", np.zeros((N_INPUTS, N_INPUTS))),
                         float)[MOTOR:MOTOR + 1, MOTOR:MOTOR + 1]
-        if delay:
-            # z5 = c_{i-1}, applied over [t_i, t_{i+1}); the new c_i = -K x_i - K_prev z5
-            self.A = np.block([[Phi, Gam], [-K, -Kc]])
-            self.B = np.vstack([Gam, np.zeros((1, 1))])
-        elif Kc.any():
-            # z5 = c_{i-1}; c_i = -K x_i - K_prev z5 is applied at once
-            self.A = np.block([[Phi - Gam @ K, -Gam @ Kc], [-K, -Kc]])
-            self.B = np.vstack([Gam, np.zeros((1, 1))])
-        else:
-            self.A, self.B = Phi - Gam @ K, Gam
+        # z5 = c_{i-1} (with a delay: applied over [t_i, t_{i+1})), c_i = -K x_i - K_prev z5
+        self.A = sampled_loop_matrix(Phi, Gam, K, 1.0, Kc, delay)
+        self.B = Gam if self.A.shape[0] == N_STATES else np.vstack([Gam, np.zeros((1, 1))])
         nz = self.A.shape[0]
         self.C = np.eye(N_STATES, nz)
         self.K = K

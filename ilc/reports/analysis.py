@@ -586,8 +586,10 @@ def _hardware(doc: Document, study: HardwareStudy, figures: dict[str, str]) -> N
            if study.horizon == study.scenario_horizon else
            f"This section runs the same loop and law on a trial of {fmt(study.horizon)} s "
            f"(N = {study.n}; the eigenvalues and the floor's series cost O(N^3): `ilc "
-           f"analyze --hardware full` certifies the scenario's {fmt(study.scenario_horizon)} "
-           "s trial), the swing scaled to the same torque; the floor does not depend on the "
+           "analyze --hardware full` certifies the scenario's own"
+           + ("" if study.scenario_horizon is None else
+              f" {fmt(study.scenario_horizon)} s")
+           + " trial), the swing scaled to the same torque; the floor does not depend on the "
            "reference."))
     rows = [[c.plant, fmt(c.rho, 4), fmt(c.norm, 4), _opt(c.weighted_rate, 4),
              _opt(c.weighted_condition), c.monotone or "none", _opt(c.floor_rms),
@@ -634,11 +636,12 @@ def _hardware(doc: Document, study: HardwareStudy, figures: dict[str, str]) -> N
         doc.paragraph(f"Measured: the mean over the last {k} of {len(study.measured_rms)} "
                       f"trials of the scenario run through the FMU on the same "
                       f"{fmt(study.horizon)} s trial (its plant, its noise seed).")
+    set_horizon = study.horizon if study.set_horizon is None else study.set_horizon
     if study.robust is not None:
         r = study.robust
         fails = ", ".join(r["failures"]) if r["failures"] else "none"
         doc.paragraph(
-            f"Uncertainty set, on a {fmt(study.set_horizon)} s trial: {r['samples']} plants "
+            f"Uncertainty set, on a {fmt(set_horizon)} s trial: {r['samples']} plants "
             "(the nominal plant, Latin-hypercube "
             "samples and the 32 vertices of +-20 % on m1, l1, i1, i2 and m̄l·g, every one "
             f"with an unmodelled first-order actuator lag of {fmt(study.lag * 1e3)} ms), the "
@@ -650,7 +653,7 @@ def _hardware(doc: Document, study: HardwareStudy, figures: dict[str, str]) -> N
     if study.trade_off:
         margins = study.trade_off[0].margin is not None
         doc.paragraph(
-            f"Q-filter trade-off, on a {fmt(study.set_horizon)} s trial: the same law (its "
+            f"Q-filter trade-off, on a {fmt(set_horizon)} s trial: the same law (its "
             "filter's order and edge handling) with "
             "other cut-offs, on the FMU's plant: the cut-off against the convergence numbers "
             "and the predicted floor"

@@ -205,9 +205,9 @@ class HardwareStudy:
     robust: dict | None
     trade_off: list
     timings: dict
-    set_horizon: float = 0.0
+    set_horizon: float | None = None
     previous_output_gain: float = 0.0
-    scenario_horizon: float = 0.0
+    scenario_horizon: float | None = None
 
 
 def hardware_problem(key: str = "hardware", horizon: float | None = HARDWARE_HORIZON,

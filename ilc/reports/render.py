@@ -100,9 +100,8 @@ def new_figure(width: float, height: float, margins: tuple[float, float, float, 
     A fixed layout replaces ``tight_layout``, which costs a full extra draw
     per figure; the margins are in inches so that a label fits whatever the
     figure's size (``tests/test_report_figures.py`` checks nothing is clipped).
-    The canvas writes PNGs with :func:`png_bytes` and replays the glyphs of a
-    text it drew before at the same place (:func:`_replaying_draw_text`): the
-    same pixels as matplotlib's Agg canvas, for less CPU.
+    The canvas writes PNGs with :func:`png_bytes`: the pixels of matplotlib's
+    Agg canvas with one PNG row filter instead of PIL's trial of five.
 
     Parameters
     ----------
@@ -269,77 +268,12 @@ def png_bytes(rgba, dpi: float | None = None) -> bytes:
     return b"".join(out)
 
 
-class _GlyphRecorder:
-    """Stands in for an Agg renderer's C part while one text is drawn: passes every glyph
-    image on and keeps a copy, so that the same text at the same place can be replayed."""
-
-    def __init__(self, real):
-        self._real = real
-        self.glyphs = []
-        self.replayable = True
-
-    def draw_text_image(self, image, x, y, angle, gc):
-        self._real.draw_text_image(image, x, y, angle, gc)
-        if isinstance(image, np.ndarray):
-            self.glyphs.append((image.copy(), x, y, angle))
-        else:                       # a matplotlib that hands over a font: not replayable
-            self.replayable = False
-
-    def __getattr__(self, name):    # anything else drawn (math text's boxes): not replayed
-        self.replayable = False
-        return getattr(self._real, name)
-
-
-def _replaying_draw_text(renderer, cache, gc, x, y, s, prop, angle, ismath=False, mtext=None):
-    """``RendererAgg.draw_text``, the glyph images of a text drawn before at the same place
-    with the same font replayed (in the gc's colour and clip).
-
-    Matplotlib shapes and rasterises every text at every draw, the largest cost of a
-    report figure; a pooled figure draws the same tick labels, axis labels and legend
-    entries at the same places for each scenario.  The pixels are the same.
-    """
-    import matplotlib
-    from matplotlib.backends.backend_agg import RendererAgg
-
-    features = language = None
-    if mtext is not None:
-        features, language = mtext.get_fontfeatures(), mtext.get_language()
-    rc = matplotlib.rcParams
-    key = (s, x, y, angle, bool(ismath), renderer.dpi, renderer.height,
-           bool(gc.get_antialiased()), tuple(prop.get_family()), prop.get_style(),
-           prop.get_variant(), prop.get_weight(), prop.get_stretch(),
-           prop.get_size_in_points(), prop.get_file(), str(features), str(language),
-           rc["text.hinting"], rc["text.hinting_factor"], rc["text.kerning_factor"],
-           rc.get("font.enable_last_resort"))
-    glyphs = cache.get(key)
-    if glyphs is not None:
-        for image, gx, gy, gangle in glyphs:
-            renderer._renderer.draw_text_image(image, gx, gy, gangle, gc)
-        return
-    real = renderer._renderer
-    recorder = renderer._renderer = _GlyphRecorder(real)
-    try:
-        RendererAgg.draw_text(renderer, gc, x, y, s, prop, angle, ismath=ismath, mtext=mtext)
-    finally:
-        renderer._renderer = real
-    if recorder.replayable and not ismath:
-        cache[key] = recorder.glyphs
-
-
 @functools.cache
 def _report_canvas():
-    """The Agg canvas of the report figures: PNGs by :func:`png_bytes`, texts drawn
-    before at the same place replayed (:func:`_replaying_draw_text`)."""
+    """The Agg canvas of the report figures: PNGs by :func:`png_bytes`."""
     from matplotlib.backends.backend_agg import FigureCanvasAgg
 
     class ReportCanvas(FigureCanvasAgg):
-        def get_renderer(self, *args, **kwargs):
-            renderer = super().get_renderer(*args, **kwargs)
-            if "draw_text" not in vars(renderer):   # a new renderer (size or dpi changed)
-                cache = self.__dict__.setdefault("_texts", {})
-                renderer.draw_text = functools.partial(_replaying_draw_text, renderer, cache)
-            return renderer
-
         # savefig passes a third party's print method every option (dpi, facecolor, ...):
         # the figure already carries them when the method runs
         def print_png(self, filename_or_obj, **_options):
