@@ -20,6 +20,18 @@ H = 1e-3
 N = 60
 
 
+def _ci_script(name):
+    """The module ``ci/<name>.py`` (scripts, not a package)."""
+    import importlib.util
+    from pathlib import Path
+
+    path = Path(__file__).resolve().parents[1] / "ci" / f"{name}.py"
+    spec = importlib.util.spec_from_file_location(name, path)
+    mod = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(mod)
+    return mod
+
+
 def _loop(delay=1, n=N):
     p = plant_parameters()
     gain = delayed_dlqr(p, H, delay)
@@ -272,13 +284,7 @@ def test_hardware_figures_are_drawn(tmp_path):
 @pytest.mark.fmu
 def test_montecarlo_script_runs(capsys):
     """ci/montecarlo_hardware.py on two plants and a short trial: the table and the summary."""
-    import importlib.util
-    from pathlib import Path
-
-    path = Path(__file__).resolve().parents[1] / "ci" / "montecarlo_hardware.py"
-    spec = importlib.util.spec_from_file_location("montecarlo_hardware", path)
-    mod = importlib.util.module_from_spec(spec)
-    spec.loader.exec_module(mod)
+    mod = _ci_script("montecarlo_hardware")
     assert mod.main(["--samples", "1", "--no-vertices", "--trials", "4", "--horizon", "0.1",
                      "--scenario", "hardware"]) == 0
     out = capsys.readouterr().out
@@ -400,13 +406,7 @@ def test_fmu_updates_contract_within_the_certified_norm():
 @pytest.mark.fmu
 def test_hardware_checks_script_runs(capsys):
     """ci/hardware_checks.py prints the model accuracy and the contraction table."""
-    import importlib.util
-    from pathlib import Path
-
-    path = Path(__file__).resolve().parents[1] / "ci" / "hardware_checks.py"
-    spec = importlib.util.spec_from_file_location("hardware_checks", path)
-    mod = importlib.util.module_from_spec(spec)
-    spec.loader.exec_module(mod)
+    mod = _ci_script("hardware_checks")
     assert mod.main(["--trials", "3"]) == 0
     out = capsys.readouterr().out
     acc = {}
