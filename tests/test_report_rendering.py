@@ -56,6 +56,9 @@ def test_png_bytes_decode_to_the_canvas_pixels(tmp_path):
     opaque[:, :, 3] = 255
     with Image.open(io.BytesIO(png_bytes(opaque, dpi=100))) as img:
         assert img.mode == "RGB" and np.array_equal(np.asarray(img), opaque[:, :, :3])
+    for bad in (rgba / 255.0, rgba[:, :, :3], rgba[:0]):    # float, RGB, empty
+        with pytest.raises(ValueError, match="png_bytes needs"):
+            png_bytes(bad)
 
 
 def test_report_canvas_draws_matplotlibs_pixels():

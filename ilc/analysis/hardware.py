@@ -73,7 +73,8 @@ from .sampled import sampled_loop_matrix, zoh
 __all__ = ["PlantVariation", "UNCERTAIN_PARAMETERS", "UNCERTAINTY", "LAG_TIME_CONSTANT",
            "continuous_model", "sampled_closed_loop", "HardwareLoop", "HardwareMap",
            "lifted_feedback", "norm_optimal_gain", "lyapunov_norm", "noise_covariance",
-           "noise_floor", "uncertainty_set", "robust_certificate", "RobustCertificate",
+           "noise_floor", "channel_variance", "uncertainty_set", "robust_certificate",
+           "RobustCertificate",
            "simulate_trials", "spectral_radius", "norm2", "stein", "DENSE_LIMIT",
            "with_lag", "TrialMap", "NormOptimalSweep", "trial_map"]
 
@@ -332,8 +333,8 @@ def spectral_radius(M: np.ndarray) -> float:
     """Largest eigenvalue modulus of a square matrix (LAPACK).
 
     Dense on purpose: the top of these spectra is a tight cluster (many
-    eigenvalues near ``1 - beta``), where ARPACK takes minutes or fails, and
-    LAPACK on the 3001 samples of a 3 s trial takes seconds.
+    eigenvalues near ``1 - beta``), where ARPACK converges slowly or not at
+    all (``ilc analyze --hardware full`` prints what the 3 s maps cost).
     """
     return float(np.max(np.abs(np.linalg.eigvals(np.asarray(M, float)))))
 
@@ -342,8 +343,8 @@ def norm2(M: np.ndarray) -> float:
     """Induced 2-norm of a matrix.
 
     Above :data:`DENSE_LIMIT` rows: ``sqrt(lambda_max(M' M))`` by a symmetric
-    eigensolver (square ``M``; a third of an SVD's cost, error ``eps ||M||^2``
-    on the square) or ARPACK (rectangular).
+    eigensolver (square ``M``: no singular vectors or bidiagonalisation,
+    error ``eps ||M||^2`` on the square) or ARPACK (rectangular).
     """
     M = np.asarray(M, float)
     if min(M.shape) <= DENSE_LIMIT:
@@ -399,16 +400,34 @@ def lyapunov_norm(T: np.ndarray, rho: float | None = None) -> dict[str, float] |
             "condition": float(lam[-1] / lam[0])}
 
 
-def noise_covariance(sigma: ArrayLike, quantum: ArrayLike | None, n: int) -> np.ndarray:
-    """Per-sample measurement covariance over the nodes (diagonal, as a vector).
+def channel_variance(sigma: ArrayLike, quantum: ArrayLike | None) -> np.ndarray:
+    """Per-sample measurement variance of each channel: ``sigma**2 + quantum**2 / 12``.
 
-    ``sigma**2 + quantum**2 / 12`` per channel (quantisation as uniform
-    noise), repeated over ``t_0..t_N``.
+    Quantisation enters as uniform noise over one step.
+
+    Parameters
+    ----------
+    sigma : array_like, shape (4,)
+        Noise standard deviations.
+    quantum : array_like, shape (4,), optional
+        Encoder steps (None: exact).
+
+    Returns
+    -------
+    ndarray, shape (4,)
     """
     var = np.asarray(sigma, float) ** 2
     if quantum is not None:
         var = var + np.asarray(quantum, float) ** 2 / 12.0
-    return np.tile(var, n + 1)
+    return var
+
+
+def noise_covariance(sigma: ArrayLike, quantum: ArrayLike | None, n: int) -> np.ndarray:
+    """Per-sample measurement covariance over the nodes (diagonal, as a vector).
+
+    :func:`channel_variance` repeated over ``t_0..t_N``.
+    """
+    return np.tile(channel_variance(sigma, quantum), n + 1)
 
 
 @dataclass(frozen=True)
@@ -720,7 +739,7 @@ def _node_toeplitz(seq: np.ndarray) -> np.ndarray:
 
 
 def trial_map(loop: HardwareLoop, variation: PlantVariation | None, sweep: NormOptimalSweep,
-              Q: np.ndarray | None = None, noise_var: ArrayLike | None = None,
+              Q: np.ndarray | None = None, channel_var: ArrayLike | None = None,
               channel: int = 0, chunk: int = 512) -> TrialMap:
     """The per-trial map of the norm-optimal law on one plant, built without lifted matrices.
 
@@ -740,9 +759,9 @@ def trial_map(loop: HardwareLoop, variation: PlantVariation | None, sweep: NormO
         The law's step, designed on the nominal model.
     Q : ndarray, shape (N+1, N+1), optional
         Q-filter matrix.
-    noise_var : array_like, shape (4,), optional
+    channel_var : array_like, shape (4,), optional
         Per-sample measurement variance of each channel
-        (:func:`noise_covariance`'s first four entries); None: no floor.
+        (:func:`channel_variance`); None: no floor.
     channel : int
         Error channel of the floor.
     chunk : int
@@ -778,8 +797,8 @@ def trial_map(loop: HardwareLoop, variation: PlantVariation | None, sweep: NormO
     del M
     output = _node_toeplitz(Mu[:, channel])
     noise = out_noise = None
-    if noise_var is not None:
-        var = np.asarray(noise_var, float)
+    if channel_var is not None:
+        var = np.asarray(channel_var, float)
         reads = np.any(CW != 0, axis=0) | np.any(Bn != 0, axis=0)
         chans = [c for c in range(N_STATES) if var[c] > 0 and reads[c]]
         if chans:

@@ -302,7 +302,7 @@ def fmu_variation(problem: Problem, lag: float = 0.0) -> hw.PlantVariation:
 def _noise_var(problem: Problem) -> np.ndarray:
     """Per-sample measurement variance of the four channels."""
     h = problem.hardware
-    return hw.noise_covariance(h.noise, h.quantum(), 0)
+    return hw.channel_variance(h.noise, h.quantum())
 
 
 def certificate(loop: hw.HardwareLoop, Q: np.ndarray | None, sweep: hw.NormOptimalSweep,

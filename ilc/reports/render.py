@@ -245,7 +245,10 @@ def png_bytes(rgba, dpi: float | None = None) -> bytes:
     -------
     bytes
     """
-    rgba = np.asarray(rgba, dtype=np.uint8)
+    rgba = np.asarray(rgba)
+    if rgba.dtype != np.uint8 or rgba.ndim != 3 or rgba.shape[2] != 4 or 0 in rgba.shape:
+        raise ValueError(f"png_bytes needs a non-empty (height, width, 4) uint8 image, got "
+                         f"{rgba.dtype} {rgba.shape}")
     height, width = rgba.shape[:2]
     opaque = bool(np.all(rgba[:, :, 3] == 255))
     rows = (rgba[:, :, :3] if opaque else rgba).reshape(height, -1)
