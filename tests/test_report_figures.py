@@ -136,11 +136,11 @@ def test_nothing_clipped_and_every_axis_has_a_unit(saved):
 
 @pytest.mark.parametrize("code", [
     "import ilc",
-    "import tempfile; from ilc.cli.main import main; main(['run', '--scenario', 'pd-type', "
-    "'--trials', '2', '--horizon', '0.2', '--out', tempfile.mkdtemp(), '--quiet'])"])
-def test_no_matplotlib_without_plotting(code):
+    "from ilc.cli.main import main; main(['run', '--scenario', 'pd-type', "
+    "'--trials', '2', '--horizon', '0.2', '--out', {out!r}, '--quiet'])"])
+def test_no_matplotlib_without_plotting(code, tmp_path):
     """matplotlib (and python-control, which imports it) only where plotting happens."""
-    probe = (code + "\nimport sys; "
+    probe = (code.format(out=str(tmp_path / "run")) + "\nimport sys; "
              "print(sorted(m for m in ('matplotlib', 'control') if m in sys.modules))")
     out = subprocess.run([sys.executable, "-c", probe], check=True, capture_output=True,
                          text=True, env=dict(os.environ)).stdout.strip().splitlines()[-1]
