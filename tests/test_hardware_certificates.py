@@ -344,7 +344,8 @@ def test_trial_map_equals_the_dense_lifted_map(delay, K_prev):
 
 
 def test_sweep_is_the_hardware_laws_step():
-    """NormOptimalSweep on blocks equals HardwareNormOptimal.step column by column."""
+    """NormOptimalSweep on blocks equals the law's step column by column, and both the
+    dense ``beta (G' W G + r I)^-1 G' W`` (an independent solve)."""
     loop = _loop(1, n=90)
     gain = delayed_dlqr(loop.params, H, 1)
     model = SampledDelayedModel(loop.params, H, loop.n, gain, 1)
@@ -353,9 +354,13 @@ def test_sweep_is_the_hardware_laws_step():
     sweep = hw.NormOptimalSweep(Phi, Bu, Cz, law.q, law.r, loop.n, law.beta)
     e = np.random.default_rng(5).standard_normal((loop.n, 4, 3))
     got = sweep.apply(np.einsum("dc,ncm->ndm", sweep.CW, e))
+    Gu, _ = loop.lifted()
+    L = hw.norm_optimal_gain(Gu, law.q, law.r, law.beta)
     for m in range(3):
         want = law.beta * law.step(e[:, :, m])
         assert np.allclose(got[:, m], want, rtol=0, atol=1e-12 * np.abs(want).max())
+        dense = L @ np.vstack([np.zeros((1, 4)), e[:, :, m]]).ravel()
+        assert np.allclose(got[:, m], dense, rtol=0, atol=1e-9 * np.abs(dense).max())
 
 
 def test_floor_needs_noise_and_norm_of_a_long_square_map():

@@ -58,6 +58,7 @@ the laws.
 
 from __future__ import annotations
 
+import copy
 from collections.abc import Mapping, Sequence
 from dataclasses import dataclass, field, replace
 
@@ -690,6 +691,12 @@ class NormOptimalSweep:
             if i >= 1:
                 P = P + CWC
             P = 0.5 * (P + P.T)
+
+    def scaled(self, beta: float) -> NormOptimalSweep:
+        """The same sweeps (gains shared, not recomputed) with learning gain ``beta``."""
+        out = copy.copy(self)
+        out.beta = float(beta)
+        return out
 
     def apply(self, dw: np.ndarray) -> np.ndarray:
         """``beta L e`` for columns of errors given as ``dw[i] = C' W e(t_{i+1})``.

@@ -37,6 +37,7 @@ from __future__ import annotations
 import numpy as np
 from scipy.sparse.linalg import LinearOperator
 
+from ..analysis.hardware import NormOptimalSweep
 from ..analysis.sampled import sampled_loop_matrix, zoh
 from ..errors import ConfigurationError
 from ..plant.model import jacobian
@@ -322,27 +323,11 @@ class HardwareNormOptimal(LearningLaw):
 
     # -------------------------------------------------------------- the step
     def _gains(self):
-        """Finite-horizon Riccati gains of ``min sum ||e_i - C z_i||_W^2 + r du_i^2``."""
-        A, B, C = self.model.A, self.model.B, self.model.C
-        n = self.model.n
-        W = np.diag(self.q)
-        CWC = C.T @ W @ C
-        P = CWC.copy()
-        Kfb = np.empty((n, A.shape[0]))
-        Hinv = np.empty(n)
-        Acl = np.empty((n,) + A.shape)
-        for i in range(n - 1, -1, -1):
-            PB = P @ B
-            H = self.r + float((B.T @ PB)[0, 0])
-            Ki = (PB.T @ A).reshape(-1) / H
-            Kfb[i], Hinv[i] = Ki, 1.0 / H
-            Acl[i] = A - B @ Ki[None]
-            P = A.T @ P @ Acl[i]
-            if i >= 1:
-                P = P + CWC
-            P = 0.5 * (P + P.T)
-        self._K, self._Hinv, self._Acl = Kfb, Hinv, Acl
-        self._CW = C.T @ W
+        """The finite-horizon Riccati sweeps of ``min sum ||e_i - C z_i||_W^2 + r du_i^2``."""
+        m = self.model
+        #: the step's sweeps (``beta`` applied by the law, not the sweep)
+        self.sweep = NormOptimalSweep(m.A, m.B, m.C, self.q, self.r, m.n, beta=1.0,
+                                      hold_last=True)
 
     def step(self, e: np.ndarray) -> np.ndarray:
         """The norm-optimal change ``L e`` of the feedforward, shape ``(N + 1,)``.
@@ -358,24 +343,8 @@ class HardwareNormOptimal(LearningLaw):
             ``du(t_0..t_N)``; ``du(t_N) = du(t_{N-1})`` (it never acts; held
             so the Q-filter sees no step at the end).
         """
-        n = self.model.n
-        B = self.model.B[:, 0]
-        d = np.asarray(e, float) @ self._CW.T          # C^T W e_i, (n, nz)
-        s = d[n - 1].copy()
-        kff = np.empty(n)
-        Acl, K, Hinv = self._Acl, self._K, self._Hinv
-        for i in range(n - 1, -1, -1):                # s is s_{i+1} here
-            kff[i] = Hinv[i] * (B @ s)
-            if i >= 1:
-                s = d[i - 1] + Acl[i].T @ s
-        z = np.zeros_like(B)
-        du = np.empty(n + 1)
-        A = self.model.A
-        for i in range(n):
-            du[i] = kff[i] - K[i] @ z
-            z = A @ z + B * du[i]
-        du[n] = du[n - 1]
-        return du
+        d = np.asarray(e, float) @ self.sweep.CW.T          # C^T W e_i, (n, nz)
+        return self.sweep.apply(d[:, :, None])[:, 0]
 
     def reset(self) -> None:
         self.projected = []

@@ -41,7 +41,8 @@ from ..plant.vocabulary import INPUT_NAMES
 __all__ = ["HARDWARE_HORIZON", "FULL_HORIZON", "HARDWARE_TRIALS", "FLOOR_TRIALS",
            "TRADE_OFF_CUTOFFS",
            "HardwareCertificate", "TradeOffPoint", "HardwareStudy", "hardware_problem",
-           "hardware_loop", "law_parts", "fmu_variation", "certificate", "trade_off",
+           "hardware_loop", "law_parts", "q_filter_matrix", "fmu_variation", "certificate",
+           "trade_off",
            "compute_hardware", "measured_floor", "one_blas_thread"]
 
 #: trial length (s) of the default hardware analysis (N + 1 = T / h + 1 samples)
@@ -256,9 +257,9 @@ def law_parts(problem: Problem, loop: hw.HardwareLoop, cutoff: float | None | st
     """``(Q, step)`` of the problem's law: the Q-filter matrix and the norm-optimal step.
 
     The law must be ``hardware-norm-optimal``; its step ``beta (G' W G + r
-    I)^-1 G' W`` with ``du(t_N) = du(t_{N-1})`` is applied by the Riccati
-    sweeps of :class:`ilc.analysis.hardware.NormOptimalSweep` on the design
-    model's loop (equal to the law's step: tested).
+    I)^-1 G' W`` with ``du(t_N) = du(t_{N-1})`` is the law's own
+    :class:`ilc.analysis.hardware.NormOptimalSweep` with the law's ``beta``,
+    on the law's design model (the loop's: tested).
 
     Parameters
     ----------
@@ -273,15 +274,23 @@ def law_parts(problem: Problem, loop: hw.HardwareLoop, cutoff: float | None | st
     if law.type != "hardware-norm-optimal":
         raise ConfigurationError(f"the hardware analysis needs the hardware-norm-optimal law, "
                                  f"got {law.type!r}")
-    Phi, Bu, _, Cz = loop.closed_loop(None)
-    sweep = hw.NormOptimalSweep(Phi, Bu, Cz, law.q, law.r, loop.n, law.beta)
+    if law.model.n != loop.n:
+        raise ConfigurationError(f"the law has {law.model.n} steps, the loop {loop.n}")
+    return q_filter_matrix(problem, law, cutoff), law.sweep.scaled(law.beta)
+
+
+def q_filter_matrix(problem: Problem, law, cutoff: float | None | str = "law"
+                    ) -> np.ndarray | None:
+    """The Q-filter matrix of the law (``"law"``), of none (None), or at another cut-off.
+
+    Another cut-off keeps the law's order and edge handling.
+    """
     if cutoff == "law" or cutoff is None:
         qf = law.q_filter if cutoff == "law" else None
-    else:           # the law's filter (order, edge handling) at another cut-off
+    else:
         edge = problem.law.options.get("q_edge", "odd")
         qf = QFilter(float(cutoff), problem.law.q_order, edge=edge)
-    Q = None if qf is None else qf.matrix(problem.n_steps + 1, problem.step)
-    return Q, sweep
+    return None if qf is None else qf.matrix(problem.n_steps + 1, problem.step)
 
 
 def fmu_variation(problem: Problem, lag: float = 0.0) -> hw.PlantVariation:
@@ -348,9 +357,11 @@ def trade_off(problem: Problem, cutoffs: Sequence[float] = TRADE_OFF_CUTOFFS,
     var = _noise_var(problem)
     plant = fmu_variation(problem)
     known = known or {}
+    law = build_law(problem)
+    sweep = law.sweep.scaled(law.beta)              # one step for every cut-off
     out = []
     for cut in sorted(set(cutoffs) | set(known)):
-        Q, sweep = law_parts(problem, loop, cut)
+        Q = q_filter_matrix(problem, law, cut)
         c = known.get(cut) or certificate(loop, Q, sweep, plant, var, plant.label)
         worst_rho = worst_norm = margin = None
         if plants:
