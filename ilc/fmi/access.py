@@ -153,6 +153,69 @@ def _binary(folder: str, model_identifier: str) -> Path:
     return Path(folder) / "binaries" / platform / f"{model_identifier}{sharedLibraryExtension}"
 
 
+def extracted(owner, path: str, folder=None, prefix: str = "ilc-fmu-"):
+    """``(folder, cleanup)``: an FMU file extracted for ``owner`` (a folder is used as it is).
+
+    ``cleanup`` removes a temporary folder this made (None otherwise): called
+    by the owner's ``close()``, else when ``owner`` is collected or the
+    interpreter exits (a failed instantiation, a SIGTERM), so extracted
+    folders never leak.
+
+    Raises
+    ------
+    FMUError
+        When the archive cannot be extracted.
+    """
+    from fmpy import extract
+
+    if Path(path).is_dir():
+        return path, None
+    target = str(folder) if folder is not None else tempfile.mkdtemp(prefix=prefix)
+    cleanup = (None if folder is not None
+               else weakref.finalize(owner, shutil.rmtree, target, True))
+    try:
+        return extract(path, target), cleanup
+    except Exception as exc:
+        if cleanup is not None:
+            cleanup()
+        raise FMUError(f"cannot extract the FMU {path}: {exc}") from None
+
+
+def instantiate(kind, md, folder: str, path: str, model_identifier: str, instance_name: str,
+                call: str):
+    """An fmpy instance of ``kind`` (FMI 2.0 or 3.0), instantiated; failures as one line.
+
+    Parameters
+    ----------
+    kind : type
+        ``FMU2Slave``, ``FMU2Model`` or ``FMU3Slave``.
+    md : fmpy ModelDescription
+    folder, path : str
+        The extracted folder, and the FMU as named in messages.
+    model_identifier, instance_name : str
+    call : str
+        The FMI function named when instantiation fails.
+
+    Raises
+    ------
+    FMUError
+        When the binary cannot be loaded or the instantiation fails.
+    """
+    try:
+        inst = kind(guid=md.guid, unzipDirectory=folder, modelIdentifier=model_identifier,
+                    instanceName=instance_name)
+    except Exception as exc:          # fmpy: a library it cannot load
+        raise FMUError(f"cannot load the binary of {path}: {exc}") from None
+    try:
+        inst.instantiate()
+    except Exception:
+        with contextlib.suppress(Exception):
+            inst.freeLibrary()
+        raise FMUError(f"{call} of {path} failed (the FMU's log says why, e.g. a GUID that "
+                       f"is not its binary's)") from None
+    return inst
+
+
 class FMU:
     """An FMU extracted once, and the instances made from it.
 
@@ -168,29 +231,12 @@ class FMU:
     """
 
     def __init__(self, path, folder=None, info: ModelInfo | None = None):
-        from fmpy import extract
-
         self.path = str(path)
         self.info = info or read_model(self.path)
         self.md = self.info.model_description
         iface = self.md.coSimulation or self.md.modelExchange
         self.name = iface.modelIdentifier if iface is not None else self.md.modelName
-        self._owned = False
-        self._cleanup = None
-        if Path(self.path).is_dir():
-            self.dir = self.path
-        else:
-            target = str(folder) if folder is not None else tempfile.mkdtemp(prefix="ilc-fmu-")
-            if folder is None:
-                # removed by close(), else when this object is collected or the interpreter
-                # exits (a failed instantiation, a SIGTERM): extracted folders never leak
-                self._owned = True
-                self._cleanup = weakref.finalize(self, shutil.rmtree, target, True)
-            try:
-                self.dir = extract(self.path, target)
-            except Exception as exc:
-                self.close()
-                raise FMUError(f"cannot extract the FMU {self.path}: {exc}") from None
+        self.dir, self._cleanup = extracted(self, self.path, folder)
         if iface is not None and not _binary(self.dir, iface.modelIdentifier).is_file():
             found = sorted(str(b.relative_to(self.dir))
                            for b in (Path(self.dir) / "binaries").glob("*/*")) \
@@ -216,19 +262,8 @@ class FMU:
 
     def _instantiate(self, kind, model_identifier: str, instance_name: str):
         """An fmpy instance of ``kind``; failures as :class:`FMUError` naming the FMU."""
-        try:
-            inst = kind(guid=self.md.guid, unzipDirectory=self.dir,
-                        modelIdentifier=model_identifier, instanceName=instance_name)
-        except Exception as exc:          # fmpy: a library it cannot load
-            raise FMUError(f"cannot load the binary of {self.path}: {exc}") from None
-        try:
-            inst.instantiate()
-        except Exception:
-            with contextlib.suppress(Exception):
-                inst.freeLibrary()
-            raise FMUError(f"fmi2Instantiate of {self.path} failed (the FMU's log says why, "
-                           f"e.g. a GUID that is not its binary's)") from None
-        return inst
+        return instantiate(kind, self.md, self.dir, self.path, model_identifier, instance_name,
+                           "fmi2Instantiate")
 
     def setup(self, inst, params: Mapping[str, float] | None = None,
               tolerance: float | None = None, start_time: float = 0.0) -> None:
@@ -347,9 +382,9 @@ class FMU:
 
     def close(self):
         """Remove the extracted files (when this object extracted them)."""
-        if self._owned:
-            self._owned = False
+        if self._cleanup is not None:
             self._cleanup()
+            self._cleanup = None
 
     def __enter__(self):
         return self

@@ -19,18 +19,14 @@ an FMU file is.
 
 from __future__ import annotations
 
-import contextlib
 import ctypes
 import os
-import shutil
-import tempfile
-import weakref
 import xml.etree.ElementTree as ET
 import zipfile
 from pathlib import Path
 
 from ..errors import FMUError
-from .access import FMU, CoSimulation, ModelInfo, read_model
+from .access import FMU, CoSimulation, ModelInfo, extracted, instantiate, read_model
 from .build import (
     FMI3_FOLDER,
     PACKAGED_DIR,
@@ -252,22 +248,12 @@ class FMU3:
     """
 
     def __init__(self, path, info: ModelInfo | None = None):
-        from fmpy import extract, platform_tuple, sharedLibraryExtension
+        from fmpy import platform_tuple, sharedLibraryExtension
 
         self.path = str(path)
         self.info = info or read_model3(self.path)
         self.md = self.info.model_description
-        self._cleanup = None
-        if Path(self.path).is_dir():
-            self.dir = self.path
-        else:
-            target = tempfile.mkdtemp(prefix="ilc-fmu3-")
-            self._cleanup = weakref.finalize(self, shutil.rmtree, target, True)
-            try:
-                self.dir = extract(self.path, target)
-            except Exception as exc:
-                self.close()
-                raise FMUError(f"cannot extract the FMU {self.path}: {exc}") from None
+        self.dir, self._cleanup = extracted(self, self.path, prefix="ilc-fmu3-")
         if self.md.coSimulation is None:
             self.close()
             raise FMUError(f"{self.path} has no co-simulation interface")
@@ -293,18 +279,8 @@ class FMU3:
         """
         from fmpy.fmi3 import FMU3Slave
 
-        try:
-            slave = FMU3Slave(guid=self.md.guid, unzipDirectory=self.dir,
-                              modelIdentifier=self.name, instanceName=instance_name)
-        except Exception as exc:
-            raise FMUError(f"cannot load the binary of {self.path}: {exc}") from None
-        try:
-            slave.instantiate()
-        except Exception:
-            with contextlib.suppress(Exception):
-                slave.freeLibrary()
-            raise FMUError(f"fmi3InstantiateCoSimulation of {self.path} failed (the FMU's "
-                           f"log says why)") from None
+        slave = instantiate(FMU3Slave, self.md, self.dir, self.path, self.name, instance_name,
+                            "fmi3InstantiateCoSimulation")
         return CoSimulation3(self, slave)
 
     def close(self):
